@@ -1,0 +1,61 @@
+"""Periodic Fourier series over gait phase: least-squares fit (NumPy) and evaluation (pure JAX).
+
+A series of ``H`` harmonics has ``2H + 1`` coefficients laid out as ``[a0, a1..aH, b1..bH]``:
+
+    f(phase) = a0 + sum_k a_k cos(2 pi k phase) + b_k sin(2 pi k phase),   phase in [0, 1)
+
+Derivatives are analytic. ``fourier_eval`` returns derivatives with respect to *phase*; divide by the
+stride time (s) once for d/dt and by its square for d^2/dt^2 (phase advances at 1 / stride_time).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+MIN_HARMONICS = 1
+
+
+def n_harmonics(n_coeffs: int) -> int:
+    """Number of harmonics H of a coefficient vector of length 2H + 1."""
+    if n_coeffs < 3 or n_coeffs % 2 != 1:
+        raise ValueError(f"a Fourier coefficient vector has length 2H+1 >= 3, got {n_coeffs}")
+    return (n_coeffs - 1) // 2
+
+
+def design_matrix(phase: np.ndarray, harmonics: int) -> np.ndarray:
+    """[N, 2H+1] matrix of [1, cos(2 pi k phase)..., sin(2 pi k phase)...]."""
+    phase = np.asarray(phase, dtype=np.float64)
+    k = np.arange(1, harmonics + 1)
+    ang = 2.0 * np.pi * phase[:, None] * k[None, :]
+    return np.concatenate([np.ones((phase.size, 1)), np.cos(ang), np.sin(ang)], axis=1)
+
+
+def fit_fourier(phase: np.ndarray, values: np.ndarray, harmonics: int) -> np.ndarray:
+    """Least-squares Fourier coefficients [..., 2H+1] of ``values`` [N] or [N, C] sampled at ``phase`` [N]."""
+    if harmonics < MIN_HARMONICS:
+        raise ValueError(f"harmonics must be >= {MIN_HARMONICS}, got {harmonics}")
+    values = np.asarray(values, dtype=np.float64)
+    a = design_matrix(phase, harmonics)
+    if a.shape[0] < a.shape[1]:
+        raise ValueError(f"{a.shape[0]} samples cannot determine {a.shape[1]} Fourier coefficients")
+    coeffs, *_ = np.linalg.lstsq(a, values, rcond=None)
+    return coeffs.T  # [C, 2H+1] or [2H+1]
+
+
+def fourier_eval(coeffs: jnp.ndarray, phase: jnp.ndarray):
+    """Value and first two phase-derivatives of the series ``coeffs`` [..., 2H+1] at scalar ``phase``.
+
+    Returns ``(f, df/dphase, d2f/dphase2)``, each of shape ``coeffs.shape[:-1]``. Pure JAX: jit/vmap safe.
+    """
+    h = (coeffs.shape[-1] - 1) // 2
+    a0 = coeffs[..., 0]
+    a = coeffs[..., 1 : h + 1]
+    b = coeffs[..., h + 1 :]
+    w = 2.0 * jnp.pi * jnp.arange(1, h + 1, dtype=coeffs.dtype)
+    ang = w * phase
+    c, s = jnp.cos(ang), jnp.sin(ang)
+    f = a0 + jnp.sum(a * c + b * s, axis=-1)
+    df = jnp.sum(w * (-a * s + b * c), axis=-1)
+    ddf = jnp.sum(-(w**2) * (a * c + b * s), axis=-1)
+    return f, df, ddf
