@@ -1,0 +1,34 @@
+"""DDPG hyperparameters, each documented where it is declared (a frozen dataclass; see gait_mjx.config)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from gait_mjx.agents.ddpg.noise import NoiseConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class DDPGConfig:
+    # networks (the method: 256-128 ReLU for both; the actor ends in tanh)
+    actor_hidden: tuple[int, ...] = (256, 128)
+    critic_hidden: tuple[int, ...] = (256, 128)
+    actor_last_layer_scale: float = 1e-2  # small initial actor output: the untrained residual starts near 0
+    # optimisation (the method: lr 1e-4 for both, discount 0.99, batch 128; MATLAB: gradient threshold 1)
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-4
+    discount: float = 0.99
+    tau: float = 1e-3  # Polyak rate of the target networks (MATLAB's TargetSmoothFactor default)
+    batch_size: int = 128
+    grad_clip_norm: float = 1.0  # global-norm clipping of each network's gradient (<= 0: off)
+    reward_scale: float = 1.0  # multiplies rewards in the TD target
+    # data
+    buffer_size: int = 1_000_000  # replay capacity in transitions (the method: 1e6)
+    num_envs: int = 64  # walkers stepped in parallel
+    steps_per_epoch: int = 100  # agent steps of all walkers per jitted epoch (one host round trip)
+    updates_per_step: int = 1  # K gradient updates (critic + actor + targets) per agent step of all walkers
+    learning_starts: int = 1_000  # no updates before the buffer holds this many transitions (>= batch_size)
+    normalize_observations: bool = True  # running mean/var of observations, shared by actor and critic
+    noise: NoiseConfig = dataclasses.field(default_factory=NoiseConfig)
+    # stopping rule (the method: mean return over 100 consecutive episodes above a threshold)
+    return_window: int = 100
+    seed: int = 0

@@ -1,0 +1,353 @@
+"""DDPG training over many parallel walkers of any brax ``Env``: one jitted epoch per host round trip.
+
+    trainer = DDPGTrainer([env], cfg, episode_length=1000, randomization_fns=[env.randomization_fn(cfg.num_envs)])
+    ts = trainer.init()                      # TrainingState (a pytree; leading axis per training if several)
+    for _ in range(epochs):
+        ts, metrics = trainer.epoch(ts)      # lax.scan over cfg.steps_per_epoch agent steps, donated state
+    act = trainer.policy(ts)                 # deterministic actor, obs -> action in [-1, 1]
+
+One agent step of all walkers: actor + noise (per dimension) -> env step -> insert the transitions (with the
+real last observation of an episode, the termination flag apart from truncation) -> reset finished walkers
+with fresh keys -> K gradient updates (critic, actor, Polyak targets) once the buffer holds
+``learning_starts`` transitions.
+
+Several envs (one per subject, same structure) give independent trainings vmapped in one program
+(``--per-subject``): every leaf of the TrainingState then has a leading training axis.
+
+The env's ``sys`` is passed to the jitted functions as an argument (not baked in as a constant), so it can
+differ per training; batching follows brax's ``DomainRandomizationVmapWrapper`` (``randomization_fn(sys) ->
+(sys_v, in_axes)``) and ``EpisodeWrapper`` (``info['steps']``, ``info['truncation']``, ``done`` includes
+truncation), without brax's AutoResetWrapper (which would hand the reset observation to the critic target).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from gait_mjx.agents.ddpg import losses, noise, replay
+from gait_mjx.agents.ddpg.config import DDPGConfig
+from gait_mjx.agents.ddpg.networks import DDPGNetworks, init_stats, make_networks, update_stats
+from gait_mjx.agents.ddpg.train_state import (
+    TrainingState,
+    init_episode_stats,
+    last_episodes_mean,
+    record_episodes,
+)
+
+_WRAPPER_INFO = ("steps", "truncation")
+
+
+def _unwrapped(env):
+    return env.unwrapped if hasattr(env, "unwrapped") else env
+
+
+@contextlib.contextmanager
+def _with_sys(env, sys):
+    """Trace ``env`` with ``sys`` in place of its own (as brax's DomainRandomizationVmapWrapper does)."""
+    base = _unwrapped(env)
+    if sys is None or not hasattr(base, "sys"):
+        yield env
+        return
+    old = base.sys
+    try:
+        base.sys = sys
+        yield env
+    finally:
+        base.sys = old
+
+
+class BatchedEnv:
+    """``num_envs`` copies of an unbatched brax Env, an episode limit, and auto-reset with fresh keys."""
+
+    def __init__(self, env, num_envs: int, episode_length: int, action_repeat: int = 1,
+                 randomization_fn: Callable | None = None):
+        self.env = env
+        self.num_envs = int(num_envs)
+        self.episode_length = int(episode_length)
+        self.action_repeat = int(action_repeat)
+        sys = getattr(_unwrapped(env), "sys", None)
+        if randomization_fn is not None:
+            self.sys_v, self.in_axes = randomization_fn(sys)
+        else:
+            self.sys_v, self.in_axes = sys, None
+
+    def reset(self, sys_v, key: jax.Array):
+        keys = jax.random.split(key, self.num_envs)
+
+        def one(sys, k):
+            with _with_sys(self.env, sys) as e:
+                return e.reset(k)
+
+        state = jax.vmap(one, in_axes=(self.in_axes, 0))(sys_v, keys)
+        info = dict(state.info)
+        info["steps"] = jnp.zeros((self.num_envs,), jnp.float32)
+        info["truncation"] = jnp.zeros((self.num_envs,), jnp.float32)
+        return state.replace(info=info, done=jnp.zeros((self.num_envs,), jnp.float32))
+
+    def step(self, sys_v, state, action: jax.Array):
+        steps = state.info["steps"]
+        inner = state.replace(info={k: v for k, v in state.info.items() if k not in _WRAPPER_INFO})
+
+        def one(sys, s, a):
+            with _with_sys(self.env, sys) as e:
+                def f(c, _):
+                    n = e.step(c, a)
+                    return n, n.reward
+
+                n, rewards = jax.lax.scan(f, s, None, length=self.action_repeat)
+                return n.replace(reward=jnp.sum(rewards, axis=0))
+
+        ns = jax.vmap(one, in_axes=(self.in_axes, 0, 0))(sys_v, inner, action)
+        steps = steps + self.action_repeat
+        term = ns.done.astype(jnp.float32)
+        over = steps >= self.episode_length
+        trunc = jnp.where(over, 1.0 - term, 0.0)
+        info = dict(ns.info)
+        info["steps"] = steps
+        info["truncation"] = trunc
+        return ns.replace(info=info, done=jnp.where(over, 1.0, term))
+
+    def auto_reset(self, sys_v, state, key: jax.Array):
+        """Replace walkers with ``done`` by fresh resets (computed only if some walker is done)."""
+        done = state.done > 0
+
+        def do_reset(s):
+            fresh = self.reset(sys_v, key)
+
+            def sel(a, b):
+                d = jnp.reshape(done, done.shape + (1,) * (a.ndim - 1))
+                return jnp.where(d, a, b)
+
+            return jax.tree.map(sel, fresh, s)
+
+        return jax.lax.cond(jnp.any(done), do_reset, lambda s: s, state)
+
+
+def _optimizer(lr: float, clip: float) -> optax.GradientTransformation:
+    parts = [optax.clip_by_global_norm(clip)] if clip and clip > 0 else []
+    return optax.chain(*parts, optax.adam(lr))
+
+
+def _check_config(cfg: DDPGConfig) -> None:
+    def need(cond, msg):
+        if not cond:
+            raise ValueError(f"ddpg config: {msg}")
+
+    need(cfg.num_envs >= 1, f"num_envs must be >= 1, got {cfg.num_envs}")
+    need(cfg.batch_size >= 1, f"batch_size must be >= 1, got {cfg.batch_size}")
+    need(cfg.buffer_size >= cfg.num_envs, f"buffer_size ({cfg.buffer_size}) must hold one step of all walkers (num_envs={cfg.num_envs})")
+    need(cfg.steps_per_epoch >= 1, f"steps_per_epoch must be >= 1, got {cfg.steps_per_epoch}")
+    need(cfg.updates_per_step >= 0, f"updates_per_step must be >= 0, got {cfg.updates_per_step}")
+    need(0.0 < cfg.tau <= 1.0, f"tau must be in (0, 1], got {cfg.tau}")
+    need(0.0 <= cfg.discount <= 1.0, f"discount must be in [0, 1], got {cfg.discount}")
+    need(cfg.return_window >= 1, f"return_window must be >= 1, got {cfg.return_window}")
+    need(cfg.noise.kind in ("ou", "gaussian", "none"), f"noise.kind must be 'ou', 'gaussian' or 'none', got {cfg.noise.kind!r}")
+
+
+class DDPGTrainer:
+    """Builds the jitted ``init`` and ``epoch`` of DDPG for one env (or one per independent training)."""
+
+    def __init__(self, envs: Sequence[Any], cfg: DDPGConfig, episode_length: int,
+                 randomization_fns: Sequence[Callable | None] | None = None, action_repeat: int = 1,
+                 track_metric: str | None = None):
+        _check_config(cfg)
+        envs = list(envs)
+        if not envs:
+            raise ValueError("DDPGTrainer needs at least one env")
+        fns = list(randomization_fns) if randomization_fns is not None else [None] * len(envs)
+        if len(fns) != len(envs):
+            raise ValueError(f"{len(envs)} envs but {len(fns)} randomization functions")
+        self.cfg = cfg
+        self.num_trainings = len(envs)
+        self.batched = len(envs) > 1
+        self.track_metric = track_metric
+        benvs = [BatchedEnv(e, cfg.num_envs, episode_length, action_repeat, f) for e, f in zip(envs, fns)]
+        self.benv = benvs[0]  # traced with each training's sys swapped in
+        if self.batched:
+            s0 = jax.tree.structure(benvs[0].sys_v)
+            for i, b in enumerate(benvs[1:], 1):
+                if jax.tree.structure(b.sys_v) != s0 or b.in_axes != benvs[0].in_axes:
+                    raise ValueError(f"env {i} differs in structure from env 0; independent trainings need envs of one shape")
+            self.sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *[b.sys_v for b in benvs])
+        else:
+            self.sys_v = benvs[0].sys_v
+        obs_size = envs[0].observation_size
+        if not isinstance(obs_size, int):
+            raise ValueError(f"DDPG needs a flat observation vector; the env's observation_size is {obs_size!r}")
+        self.observation_size = int(obs_size)
+        self.action_size = int(envs[0].action_size)
+        self.networks: DDPGNetworks = make_networks(
+            self.observation_size, self.action_size, cfg.actor_hidden, cfg.critic_hidden, cfg.actor_last_layer_scale
+        )
+        self.actor_opt = _optimizer(cfg.actor_lr, cfg.grad_clip_norm)
+        self.critic_opt = _optimizer(cfg.critic_lr, cfg.grad_clip_norm)
+        self.ring = cfg.return_window + cfg.num_envs
+        init_fn, epoch_fn = self._init_one, self._epoch_one
+        if self.batched:
+            init_fn, epoch_fn = jax.vmap(init_fn), jax.vmap(epoch_fn)
+        self._init = jax.jit(init_fn)
+        self._epoch = jax.jit(epoch_fn, donate_argnums=(0,))
+
+    # --- public -------------------------------------------------------------------------------------------
+
+    def init(self, seed: int | None = None) -> TrainingState:
+        key = jax.random.PRNGKey(self.cfg.seed if seed is None else seed)
+        if self.batched:
+            key = jax.random.split(key, self.num_trainings)
+        return self._init(key, self.sys_v)
+
+    def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
+        return self._epoch(ts, self.sys_v)
+
+    def abstract_state(self) -> TrainingState:
+        """Shapes and dtypes of the TrainingState (for restoring a checkpoint without building one)."""
+        key = jax.random.PRNGKey(0)
+        if self.batched:
+            key = jax.random.split(key, self.num_trainings)
+        return jax.eval_shape(self._init, key, self.sys_v)
+
+    def policy(self, ts: TrainingState) -> Callable[[jax.Array], jax.Array]:
+        norm = ts.normalizer if self.cfg.normalize_observations else None
+        params = ts.actor_params
+        apply = self.networks.actor_apply
+        return jax.jit(lambda obs: apply(norm, params, obs))
+
+    def env_steps(self, ts: TrainingState) -> int:
+        """Environment steps of all walkers (per training)."""
+        step = jax.device_get(ts.step)
+        step = int(step.flat[0]) if hasattr(step, "flat") else int(step)
+        return step * self.cfg.num_envs * self.benv.action_repeat
+
+    # --- traced -------------------------------------------------------------------------------------------
+
+    def _init_one(self, key, sys_v) -> TrainingState:
+        cfg = self.cfg
+        k_actor, k_critic, k_env, k_run = jax.random.split(key, 4)
+        actor_params = self.networks.actor_init(k_actor)
+        critic_params = self.networks.critic_init(k_critic)
+        env_state = self.benv.reset(sys_v, k_env)
+        obs0 = env_state.obs[0]
+        example = replay.Transition(
+            obs=obs0, action=jnp.zeros((self.action_size,), jnp.float32), reward=jnp.zeros((), jnp.float32),
+            next_obs=obs0, terminal=jnp.zeros((), jnp.float32),
+        )
+        return TrainingState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            target_actor_params=actor_params,
+            target_critic_params=critic_params,
+            actor_opt_state=self.actor_opt.init(actor_params),
+            critic_opt_state=self.critic_opt.init(critic_params),
+            normalizer=init_stats(self.observation_size),
+            buffer=replay.init(cfg.buffer_size, example),
+            noise=noise.init_noise(cfg.noise, (cfg.num_envs,), self.action_size),
+            env_state=env_state,
+            key=k_run,
+            episodes=init_episode_stats(cfg.num_envs, self.ring),
+            step=jnp.zeros((), jnp.int32),
+            updates=jnp.zeros((), jnp.int32),
+            epoch=jnp.zeros((), jnp.int32),
+        )
+
+    def _norm(self, ts):
+        return ts.normalizer if self.cfg.normalize_observations else None
+
+    def _sigma(self, ts):
+        n = self.cfg.noise
+        s = n.sigma * (1.0 - n.sigma_decay) ** ts.epoch.astype(jnp.float32)
+        return jnp.maximum(s, n.sigma_min)
+
+    def _update(self, ts: TrainingState, key) -> tuple[TrainingState, dict]:
+        cfg, nets = self.cfg, self.networks
+        batch = replay.sample(ts.buffer, key, cfg.batch_size)
+        norm = self._norm(ts)
+        (_, cinfo), cgrad = jax.value_and_grad(losses.critic_loss, has_aux=True)(
+            ts.critic_params, nets, norm, ts.target_actor_params, ts.target_critic_params, batch,
+            cfg.discount, cfg.reward_scale,
+        )
+        cupd, copt = self.critic_opt.update(cgrad, ts.critic_opt_state, ts.critic_params)
+        critic_params = optax.apply_updates(ts.critic_params, cupd)
+        (_, ainfo), agrad = jax.value_and_grad(losses.actor_loss, has_aux=True)(
+            ts.actor_params, nets, norm, critic_params, batch
+        )
+        aupd, aopt = self.actor_opt.update(agrad, ts.actor_opt_state, ts.actor_params)
+        actor_params = optax.apply_updates(ts.actor_params, aupd)
+        ts = ts.replace(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            actor_opt_state=aopt,
+            critic_opt_state=copt,
+            target_actor_params=losses.polyak(ts.target_actor_params, actor_params, cfg.tau),
+            target_critic_params=losses.polyak(ts.target_critic_params, critic_params, cfg.tau),
+            updates=ts.updates + 1,
+        )
+        info = {**cinfo, **ainfo, "critic_grad_norm": optax.global_norm(cgrad), "actor_grad_norm": optax.global_norm(agrad)}
+        return ts, info
+
+    _UPDATE_KEYS = ("critic_loss", "q_mean", "target_mean", "actor_loss", "action_abs_mean", "critic_grad_norm", "actor_grad_norm")
+
+    def _updates(self, ts: TrainingState, key) -> tuple[TrainingState, dict]:
+        cfg = self.cfg
+        zeros = {k: jnp.zeros((), jnp.float32) for k in self._UPDATE_KEYS}
+        if cfg.updates_per_step == 0:
+            return ts, {**zeros, "updated": jnp.zeros((), jnp.float32)}
+
+        def run(ts):
+            ts, infos = jax.lax.scan(self._update, ts, jax.random.split(key, cfg.updates_per_step))
+            return ts, {**jax.tree.map(jnp.mean, infos), "updated": jnp.ones((), jnp.float32)}
+
+        def skip(ts):
+            return ts, {**zeros, "updated": jnp.zeros((), jnp.float32)}
+
+        ready = ts.buffer.size >= max(cfg.learning_starts, cfg.batch_size)
+        return jax.lax.cond(ready, run, skip, ts)
+
+    def _agent_step(self, ts: TrainingState, sys_v) -> tuple[TrainingState, dict]:
+        cfg = self.cfg
+        key, k_noise, k_reset, k_upd = jax.random.split(ts.key, 4)
+        obs = ts.env_state.obs
+        a = self.networks.actor_apply(self._norm(ts), ts.actor_params, obs)
+        noise_state, eps = noise.sample(cfg.noise, ts.noise, k_noise, self._sigma(ts))
+        action = jnp.clip(a + eps, -1.0, 1.0)
+        ns = self.benv.step(sys_v, ts.env_state, action)
+        done = ns.done
+        terminal = done * (1.0 - ns.info["truncation"])
+        tr = replay.Transition(obs=obs, action=action, reward=ns.reward.astype(jnp.float32),
+                               next_obs=ns.obs, terminal=terminal.astype(jnp.float32))
+        track = ns.metrics.get(self.track_metric, jnp.zeros_like(ns.reward)) if self.track_metric else jnp.zeros_like(ns.reward)
+        step_metrics = {"reward": jnp.mean(ns.reward), "terminations": jnp.sum(terminal), "truncations": jnp.sum(ns.info["truncation"])}
+        for k, v in ns.metrics.items():
+            step_metrics[f"env/{k}"] = jnp.mean(v)
+        ts = ts.replace(
+            buffer=replay.insert(ts.buffer, tr),
+            normalizer=update_stats(ts.normalizer, obs) if cfg.normalize_observations else ts.normalizer,
+            episodes=record_episodes(ts.episodes, ns.reward, track, done),
+            noise=noise.reset_where(cfg.noise, noise_state, done),
+            env_state=self.benv.auto_reset(sys_v, ns, k_reset),
+            key=key,
+            step=ts.step + 1,
+        )
+        ts, upd = self._updates(ts, k_upd)
+        return ts, {**step_metrics, **upd}
+
+    def _epoch_one(self, ts: TrainingState, sys_v) -> tuple[TrainingState, dict]:
+        ts, m = jax.lax.scan(lambda c, _: self._agent_step(c, sys_v), ts, None, length=self.cfg.steps_per_epoch)
+        updated = m.pop("updated")
+        n_upd = jnp.sum(updated)
+        out = {}
+        for k, v in m.items():
+            if k in self._UPDATE_KEYS:
+                out[k] = jnp.where(n_upd > 0, jnp.sum(v * updated) / jnp.maximum(n_upd, 1.0), jnp.nan)
+            else:
+                out[k] = jnp.mean(v)
+        out.update(last_episodes_mean(ts.episodes, self.cfg.return_window))
+        out["noise_sigma"] = self._sigma(ts)
+        out["buffer_size"] = ts.buffer.size
+        ts = ts.replace(epoch=ts.epoch + 1)
+        return ts, out
