@@ -1,0 +1,141 @@
+"""``gait-mjx data build|show|angles``: references from motion capture, their table and figures, per-frame angles."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+
+def _add_processing_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--marker-map", metavar="FILE.json", help="JSON {role: [marker names]} over the built-in map (docs/data.md)")
+    p.add_argument("--marker", action="append", default=[], metavar="ROLE=NAME[,NAME]", help="override one marker-map role (repeatable)")
+    p.add_argument("--cutoff", type=float, default=6.0, help="low-pass cutoff in Hz (zero-lag Butterworth; default 6)")
+    p.add_argument("--order", type=int, default=4, help="Butterworth order (run forward and backward; default 4)")
+    p.add_argument("--max-gap", type=int, default=10, help="longest marker gap filled, in frames (default 10)")
+    p.add_argument("--events", default="auto", choices=("auto", "labelled", "force_plate", "kinematic"),
+                   help="gait-event source (auto: labelled if present, else force plates + kinematics)")
+    p.add_argument("--no-static", action="store_true", help="do not zero hip/ankle/trunk on the static trial")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("data", help="gait data: build references, show them, per-frame angles")
+    sub = p.add_subparsers(dest="data_command", required=True)
+
+    b = sub.add_parser("build", help="build reference gaits from motion-capture trials")
+    b.add_argument("--source", required=True, help="data folder: one folder per subject (or trial files with --files)")
+    b.add_argument("--subjects", nargs="*", default=None, help="subject folder names (default: all)")
+    b.add_argument("--files", nargs="*", default=None, help="trial files of ONE subject (instead of subject folders)")
+    b.add_argument("--subject-id", default=None, help="subject id for --files")
+    b.add_argument("--height", type=float, default=None, help="height in m (with --files, or without anthropometrics.csv)")
+    b.add_argument("--mass", type=float, default=None, help="mass in kg (with --files, or without anthropometrics.csv)")
+    b.add_argument("--harmonics", type=int, default=6, help="Fourier harmonics (default 6; raised for all subjects until every fit is within 1 deg RMS)")
+    b.add_argument("--fixed-harmonics", action="store_true", help="never raise --harmonics")
+    b.add_argument("--out", required=True, help="reference file to write (JSON)")
+    _add_processing_args(b)
+    b.set_defaults(func=_build)
+
+    s = sub.add_parser("show", help="print the Table-1 characteristics of a reference file and write figures")
+    s.add_argument("file", help="reference file (JSON)")
+    s.add_argument("--figures", default=None, metavar="DIR", help="write PNG figures (angles +-1 sd, heights) here")
+    s.set_defaults(func=_show)
+
+    a = sub.add_parser("angles", help="per-frame sagittal angles of one trial as CSV (degrees)")
+    a.add_argument("trial", help="trial file (.c3d, .trc, .csv)")
+    a.add_argument("--out", required=True, help="CSV to write: time_s, hip/knee/ankle per side, trunk, Eq. 1-3 (deg)")
+    a.add_argument("--static", default=None, help="static standing trial to zero hip/ankle/trunk")
+    a.add_argument("--units", default=None, choices=("mm", "cm", "m"), help="marker units if the file does not say")
+    a.add_argument("--rate", type=float, default=None, help="marker rate in Hz (CSV without a time column)")
+    _add_processing_args(a)
+    a.set_defaults(func=_angles)
+
+
+def _configs(args):
+    from gait_mjx.data.build import BuildConfig
+    from gait_mjx.data.events import EventConfig
+    from gait_mjx.data.filtering import FilterConfig
+    from gait_mjx.data.marker_map import load_marker_map
+
+    mm = load_marker_map(args.marker_map, args.marker)
+    cfg = BuildConfig(
+        harmonics=getattr(args, "harmonics", 6), auto_harmonics=not getattr(args, "fixed_harmonics", False),
+        filt=FilterConfig(cutoff_hz=args.cutoff, order=args.order, max_gap_frames=args.max_gap),
+        events=EventConfig(source=args.events), use_static=not args.no_static,
+    )
+    return mm, cfg
+
+
+def _build(args) -> int:
+    from gait_mjx.data import build
+    from gait_mjx.data.markers import DataError
+    from gait_mjx.data.reference import save_references
+
+    mm, cfg = _configs(args)
+    src = pathlib.Path(args.source)
+    if args.files:
+        anthro = build.read_anthropometrics(src) if src.is_dir() else {}
+        sid = args.subject_id or pathlib.Path(args.files[0]).parent.name
+        a = anthro.get(sid)
+        if args.height is not None and args.mass is not None:
+            a = dict(a or {}, height_m=args.height, mass_kg=args.mass)
+        files = [pathlib.Path(f) if pathlib.Path(f).is_absolute() or pathlib.Path(f).exists() else src / f for f in args.files]
+        missing = [str(f) for f in files if not f.is_file()]
+        if missing:
+            raise DataError(f"--files: no such trial file(s) {missing}")
+        data = [build.load_subject(files[0].parent, sid, a, mm, cfg, files=files)]
+        refs = build.fit_all(data, cfg)
+    else:
+        folders = build.subject_folders(src, args.subjects)
+        anthro = build.read_anthropometrics(src)
+        data = []
+        for sid, folder in folders.items():
+            a = anthro.get(sid)
+            if a is None and args.height is not None and args.mass is not None:
+                a = {"height_m": args.height, "mass_kg": args.mass}
+            print(f"subject {sid}: {folder}")
+            data.append(build.load_subject(folder, sid, a, mm, cfg))
+        refs = build.fit_all(data, cfg)
+    save_references(args.out, refs, harmonics=refs[0].harmonics, built_by="gait-mjx data build",
+                    settings={"cutoff_hz": args.cutoff, "order": args.order, "max_gap_frames": args.max_gap,
+                              "events": args.events, "static_zero": not args.no_static,
+                              "reference_trials": "preferred speed (_C4_) when present, else all walking trials",
+                              "marker_map": {k: list(v) for k, v in mm.items()}})
+    worst = max(max(r.fit_rms_deg[j] for j in build.JOINTS) for r in refs)
+    print(f"wrote {args.out}: {len(refs)} subjects, {refs[0].harmonics} harmonics, worst joint fit {worst:.2f} deg RMS")
+    return 0
+
+
+def _show(args) -> int:
+    from gait_mjx.data.characteristics import table
+    from gait_mjx.data.reference import load_references
+
+    refs = load_references(args.file)
+    print(table(refs))
+    if args.figures:
+        from gait_mjx.data.plots import write_figures
+
+        for f in write_figures(refs, args.figures):
+            print(f"figure: {f}")
+    return 0
+
+
+def _angles(args) -> int:
+    import numpy as np
+
+    from gait_mjx.data.io import read_trial
+    from gait_mjx.data.kinematics import ANGLE_NAMES, EQ_NAMES, sagittal_kinematics, static_offsets
+
+    mm, cfg = _configs(args)
+    ms = read_trial(args.trial, units=args.units, rate_hz=args.rate)
+    off = None
+    if args.static and not args.no_static:
+        off = static_offsets(read_trial(args.static, units=args.units), mm)
+    kin = sagittal_kinematics(ms, mm, cfg.filt, off)
+    names = list(ANGLE_NAMES) + list(EQ_NAMES)
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "w") as f:
+        f.write("time_s," + ",".join(f"{n}_deg" for n in names) + "\n")
+        for i, t in enumerate(kin.time_s):
+            f.write(f"{t:.4f}," + ",".join(f"{np.degrees(kin.angles[n][i]):.3f}" for n in names) + "\n")
+    print(f"wrote {out}: {kin.n_frames} frames at {kin.rate_hz:g} Hz, walking direction {np.round(kin.forward_axis, 3).tolist()}")
+    return 0
