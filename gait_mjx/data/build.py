@@ -5,6 +5,9 @@ Reference choice (documented in docs/data.md): the reference of a subject is its
 carries a condition code). Fast trials (``_C5_``) are summarised under ``characteristics['fast']`` but
 not averaged into the reference, because speed changes the joint curves (knee and hip ranges grow).
 
+Each cycle is made periodic before averaging (``cycles.periodise``: the end-minus-start mismatch of a
+single stride is spread linearly over it), so that the mean cycles and the Fourier series close.
+
 Left/right: each leg is cut on its own strikes (right: R strike to R strike, left: L strike to L strike).
 The reference is symmetric: the ipsilateral curve of each joint (hip, knee, ankle, ankle height) is the
 mean of the right leg's right cycles and the left leg's left cycles; right joints follow it on the
@@ -25,7 +28,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from gait_mjx.data.cycles import N_POINTS, Cycle, cut_cycles, require_cycles, shift_periodic
+from gait_mjx.data.cycles import N_POINTS, Cycle, cut_cycles, periodise, require_cycles, shift_periodic
 from gait_mjx.data.events import EventConfig, detect_events
 from gait_mjx.data.filtering import FilterConfig
 from gait_mjx.data.fourier import design_matrix, fit_fourier
@@ -136,7 +139,7 @@ def process_trial(path: str | pathlib.Path, mm: MarkerMap, cfg: BuildConfig = Bu
 
 
 def _mean_sd(curves: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    a = np.stack(curves)
+    a = np.stack([periodise(c) for c in curves])
     return a.mean(axis=0), (a.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros(a.shape[1]))
 
 
@@ -153,7 +156,7 @@ def pooled_cycles(cycles: Sequence[Cycle]) -> tuple[dict[str, dict[str, np.ndarr
         out[pat.format("r")] = {"mean": m, "sd": s}
         out[pat.format("l")] = {"mean": shift_periodic(m, delta), "sd": shift_periodic(s, delta)}
     for name in ("trunk", "hip_z", "eq3_q3"):
-        curves = [c.curves[name] for c in rc] + [shift_periodic(c.curves[name], delta) for c in lc]
+        curves = [c.curves[name] for c in rc] + [shift_periodic(periodise(c.curves[name]), delta) for c in lc]
         m, s = _mean_sd(curves)
         out[name] = {"mean": m, "sd": s}
     # Eq. 1 (right leg) and Eq. 2 (left leg, opposite sign): ipsilateral pooling with the sign of Eq. 1

@@ -96,3 +96,12 @@ def shift_periodic(curve: np.ndarray, delta: float) -> np.ndarray:
     xp = np.linspace(0.0, 1.0, n)  # base[i] at i/(n-1); wrap: value at 1 = base[0]
     ext = np.concatenate([base, base[..., :1]], axis=-1)
     return np.interp(src, xp, ext) if ext.ndim == 1 else np.stack([np.interp(src, xp, e) for e in ext])
+
+
+def periodise(curve: np.ndarray) -> np.ndarray:
+    """Remove the linear drift that makes the end of a cycle differ from its start (end - start spread
+    linearly over the cycle), so that curve[0] == curve[-1]; both become the mean of the two."""
+    c = np.asarray(curve, dtype=np.float64)
+    d = c[..., -1:] - c[..., :1]
+    x = np.linspace(0.0, 1.0, c.shape[-1])
+    return c - d * (x - 0.5)
