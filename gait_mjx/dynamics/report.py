@@ -74,7 +74,7 @@ def _fig_lyapunov(regs, regs_pd, path):
 
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     for i, r in enumerate(regs):
-        ax[0].semilogy(r["t"], np.maximum(r["V"], 1e-12), label=f"start {i + 1}: q0={tuple(np.round(r['q'][0], 2))}")
+        ax[0].semilogy(r["t"], np.maximum(r["V"], 1e-12), label=f"start {i + 1}: q0 = ({r['q'][0][0]:.1f}, {r['q'][0][1]:.1f}) rad, dq0 = ({r['dq'][0][0]:.1f}, {r['dq'][0][1]:.1f}) rad/s")
         ax[1].plot(r["t"], r["V_paper"], label=f"start {i + 1}")
     for i, r in enumerate(regs_pd):
         ax[2].plot(r["t"], r["W"] - r["W"][-1], label=f"start {i + 1}")

@@ -120,3 +120,18 @@ def test_bad_model_input(seg):
         leg.build_spec(tl.leg_params(seg), torque_limits_nm=(50.0, 0.0))
     with pytest.raises(ValueError, match="integrator"):
         leg.build_spec(tl.leg_params(seg), integrator="leapfrog")
+
+
+def test_controller_gravity_compensation_equals_two_link_g(seg):
+    """The walker controller's subtree gravity torque (gait_mjx.control.pd) on the two-link leg is G(q)."""
+    pd = pytest.importorskip("gait_mjx.control.pd")
+    p = tl.leg_params(seg)
+    model = leg.build_model(p, segments=seg, foot_body=True)
+    data = mujoco.MjData(model)
+    jnt_body = model.jnt_bodyid
+    for q, _ in zip(*_states(20, seed=5)):
+        leg.set_state(model, data, q)
+        g = pd.leg_gravity_torque(
+            data.subtree_com[jnt_body], model.body_subtreemass[jnt_body], data.xanchor, data.xaxis, model.opt.gravity,
+        )
+        np.testing.assert_allclose(np.asarray(g), tl.gravity(p, q), atol=1e-9)
