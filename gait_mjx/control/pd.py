@@ -1,0 +1,99 @@
+"""The lower-layer tracker: PD on the reference, optional gravity compensation, the learned residual, limits.
+
+    tau = clip( Kp * (q_d - q) + Kd * (dq_d - dq)   [method's Eq. 21/26, PD on the tracking errors]
+                + g_comp(q)                          [optional, off by default]
+                + residual_scale * clip(a, -1, 1),   [the DDPG action, a in [-1, 1]^n]
+                -limit, +limit )
+
+All arrays are over the actuated joints (hip_r, knee_r, hip_l, knee_l[, ankle_r, ankle_l]); angles in
+rad, rates in rad/s, torques in N*m. ``residual_scale = 0`` gives the plain PD baseline.
+
+Gravity compensation (``leg_gravity_torque``) is computed from the MJX state itself: for each actuated
+joint, the torque that holds the joint's distal subtree (e.g. thigh + shank + foot for a hip) against
+gravity, about the joint axis, as if the joint's parent were fixed. For a swing leg that is exactly the
+two-link model's G(q) (with the foot added); for a stance leg it is what a robot using a hip-fixed leg
+model would add. It uses ``subtree_com`` and ``body_subtreemass`` so it follows every subject and
+mass scale without extra parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+
+class ControlConfigError(ValueError):
+    """A control option that cannot be used."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlConfig:
+    """PD gains, residual scale and torque limits (N*m, N*m/rad, N*m*s/rad)."""
+
+    kp_hip: float = 300.0
+    kd_hip: float = 20.0
+    kp_knee: float = 200.0
+    kd_knee: float = 10.0
+    kp_ankle: float = 100.0  # used only when the ankles are driven
+    kd_ankle: float = 5.0
+    residual_scale_nm: float = 20.0  # N*m per unit action; 0 = plain PD baseline
+    gravity_compensation: bool = False
+    hip_torque_limit_nm: float = 80.0  # symmetric; admits the method's hip 0..50 N*m
+    knee_torque_limit_nm: float = 80.0  # symmetric; admits the method's knee -10..60 N*m
+    ankle_torque_limit_nm: float = 60.0
+    pd_at_physics_rate: bool = True  # PD re-evaluated every physics step (residual held per control step)
+
+    def validate(self) -> None:
+        for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
+            v = float(getattr(self, name))
+            if not (v > 0 and v < float("inf")):
+                raise ControlConfigError(f"control.{name} = {v!r}: torque limits must be > 0 N*m")
+        for name in ("kp_hip", "kd_hip", "kp_knee", "kd_knee", "kp_ankle", "kd_ankle", "residual_scale_nm"):
+            v = float(getattr(self, name))
+            if not (v >= 0 and v < float("inf")):
+                raise ControlConfigError(f"control.{name} = {v!r}: gains and residual scale must be >= 0")
+
+    def torque_limits(self) -> tuple[float, float, float]:
+        return (self.hip_torque_limit_nm, self.knee_torque_limit_nm, self.ankle_torque_limit_nm)
+
+    def gains(self, ankle_driven: bool) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """(kp, kd, limit) per actuated joint, in actuator order."""
+        kp = [self.kp_hip, self.kp_knee, self.kp_hip, self.kp_knee]
+        kd = [self.kd_hip, self.kd_knee, self.kd_hip, self.kd_knee]
+        lim = [self.hip_torque_limit_nm, self.knee_torque_limit_nm] * 2
+        if ankle_driven:
+            kp += [self.kp_ankle] * 2
+            kd += [self.kd_ankle] * 2
+            lim += [self.ankle_torque_limit_nm] * 2
+        f = lambda x: jnp.asarray(x, jnp.float32)
+        return f(kp), f(kd), f(lim)
+
+
+def pd_torque(q: jax.Array, dq: jax.Array, q_ref: jax.Array, dq_ref: jax.Array, kp: jax.Array, kd: jax.Array) -> jax.Array:
+    """Kp * (q_ref - q) + Kd * (dq_ref - dq) (N*m)."""
+    return kp * (q_ref - q) + kd * (dq_ref - dq)
+
+
+def compose_torque(
+    pd: jax.Array, action: jax.Array, residual_scale: jax.Array | float, limit: jax.Array, gravity: jax.Array | None = None
+) -> jax.Array:
+    """PD (+ gravity) + residual_scale * clip(action, -1, 1), clipped to +-limit (N*m)."""
+    tau = pd + residual_scale * jnp.clip(action, -1.0, 1.0)
+    if gravity is not None:
+        tau = tau + gravity
+    return jnp.clip(tau, -limit, limit)
+
+
+def leg_gravity_torque(
+    subtree_com: jax.Array,
+    subtree_mass: jax.Array,
+    anchor: jax.Array,
+    axis: jax.Array,
+    gravity: jax.Array,
+) -> jax.Array:
+    """Torque (N*m) about ``axis`` through ``anchor`` that holds a subtree of mass ``subtree_mass`` at
+    ``subtree_com`` against ``gravity`` (m/s^2 vector). Arrays: [n, 3], [n], [n, 3], [n, 3], [3]."""
+    moment = jnp.cross(subtree_com - anchor, subtree_mass[:, None] * gravity[None, :])
+    return -jnp.sum(moment * axis, axis=-1)

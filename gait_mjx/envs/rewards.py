@@ -1,0 +1,99 @@
+"""The method's reward (Eq. 27) as seven named terms, and Eq. 28's effort.
+
+    Q = r_speed - p_trunk + r_survival - p_zhip - p_za - p_pd - p_effort
+
+Each term function returns its raw (unscaled, non-negative) value; ``combine`` multiplies by the
+configured rate scale (per second) and by the control period, and gives bonuses a + sign and penalties
+a - sign. The scales are rates so that a 10 s episode's return does not depend on the control rate.
+
+=========== ===================================================== ============ =========================
+term        raw value                                             unit         default scale (per s)
+=========== ===================================================== ============ =========================
+r_speed     exp(-((v_x - v_ref) / sigma_v)^2)                     1 (0..1)     20   (sigma_v = 0.3 m/s)
+p_trunk     pitch^2 (trunk pitch from vertical; upright = 0)      rad^2        20
+r_survival  1 while not fallen                                    1            20
+p_zhip      (z_hip - z_hip_ref(phase))^2                          m^2          500
+p_za        sum_feet max(0, z_ankle_ref(phase) - z_ankle)^2        m^2          500
+p_pd        sum_{hip,knee x 2} (q - q_ref(phase))^2               rad^2        50
+p_effort    sum_i tau_i^2 (Eq. 28, eta = scale * dt)              (N*m)^2      1e-4
+=========== ===================================================== ============ =========================
+
+Scale of a 10 s episode (1000 steps at 100 Hz): a perfect tracker that walks at the subject's speed
+and stays up collects r_survival + r_speed = 200 + 200 = 400 minus its effort (hip/knee torques of
+~20-40 N*m rms: ~2-6) and small height/clearance terms: about 390. The stopping rule "mean over
+100 episodes > 250" then needs episodes that stay up most of the 10 s at roughly the right speed;
+a walker falling after t seconds scores at most 40 * t.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort")
+SIGNS = {"r_speed": 1.0, "p_trunk": -1.0, "r_survival": 1.0, "p_zhip": -1.0, "p_za": -1.0, "p_pd": -1.0, "p_effort": -1.0}
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Rate scales (per second) of the seven Eq. 27 terms, and the speed tolerance."""
+
+    r_speed: float = 20.0
+    p_trunk: float = 20.0
+    r_survival: float = 20.0
+    p_zhip: float = 500.0
+    p_za: float = 500.0
+    p_pd: float = 50.0
+    p_effort: float = 1e-4
+    speed_sigma_mps: float = 0.3
+
+    def scales(self) -> dict[str, float]:
+        return {t: float(getattr(self, t)) for t in TERMS}
+
+
+def r_speed(forward_velocity: jax.Array, target_speed: jax.Array, sigma: float) -> jax.Array:
+    """exp(-((v - v_ref) / sigma)^2): 1 at the subject's walking speed."""
+    return jnp.exp(-jnp.square((forward_velocity - target_speed) / sigma))
+
+
+def p_trunk(trunk_pitch: jax.Array) -> jax.Array:
+    """Trunk pitch squared (rad^2): upright = 0."""
+    return jnp.square(trunk_pitch)
+
+
+def r_survival(done: jax.Array) -> jax.Array:
+    """1 while the walker is up, 0 on the step it falls."""
+    return 1.0 - done.astype(jnp.float32)
+
+
+def p_zhip(hip_height: jax.Array, hip_height_ref: jax.Array) -> jax.Array:
+    """Pelvis (hip joint) height error squared (m^2)."""
+    return jnp.square(hip_height - hip_height_ref)
+
+
+def p_za(ankle_heights: jax.Array, ankle_heights_ref: jax.Array) -> jax.Array:
+    """Swing-foot clearance: squared shortfall of each ankle's height below its reference (m^2).
+
+    Only a foot lower than its reference counts; in stance the reference is at the ground height, so
+    the term acts in swing (toe stubbing / dragging), as the method's 'swing foot clearance'."""
+    return jnp.sum(jnp.square(jnp.maximum(ankle_heights_ref - ankle_heights, 0.0)), axis=-1)
+
+
+def p_pd(q: jax.Array, q_ref: jax.Array) -> jax.Array:
+    """Imitation: sum of squared hip/knee tracking errors (rad^2)."""
+    return jnp.sum(jnp.square(q - q_ref), axis=-1)
+
+
+def p_effort(torque: jax.Array) -> jax.Array:
+    """Eq. 28 without eta: sum of squared joint torques ((N*m)^2)."""
+    return jnp.sum(jnp.square(torque), axis=-1)
+
+
+def combine(raw: dict[str, jax.Array], config: RewardConfig, dt: float) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Signed, scaled contribution of each term over one control step, and their sum (the reward)."""
+    scales = config.scales()
+    parts = {t: SIGNS[t] * scales[t] * dt * raw[t] for t in TERMS}
+    total = sum(parts.values())
+    return total, parts

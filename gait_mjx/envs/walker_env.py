@@ -1,0 +1,509 @@
+"""The MJX environment of the subject-scaled walker: PD tracking of the reference gait plus a residual.
+
+``WalkerEnv(config, subjects, mass_scales=(1.0,))`` is an unbatched ``brax.envs.base.Env``. Its ``sys``
+attribute is a :class:`WalkerSys` pytree (MJX model + reference + scales) of one walker, so brax's
+``brax.envs.wrappers.training.wrap(env, episode_length, randomization_fn=env.randomization_fn(n))``
+batches it over subjects x link-mass scales (slot i -> combination i % n_combinations, combinations
+ordered subject-major: (s0, k0), (s0, k1), ..., (s1, k0), ...).
+
+Control step (``sim.control_dt_s``, default 0.01 s = 100 Hz) = ``sim.substeps`` physics steps
+(``sim.timestep_s``, default 0.002 s). The action (the DDPG residual) is held over the control step;
+the PD law is re-evaluated at every physics step on the reference at the sub-step's phase
+(``control.pd_at_physics_rate``; the robot's low-level loop), else held too.
+
+Action
+======
+=============  ========================================================================================
+a [n_act]      in [-1, 1] (clipped); n_act = 4: hip_r, knee_r, hip_l, knee_l (+ ankle_r, ankle_l when
+               ``model.ankle_driven``). Torque = clip(PD + [gravity comp] + residual_scale_nm * a, +-limit)
+=============  ========================================================================================
+
+Observation (``observation_size`` = 30 + n_act; angles rad, rates rad/s, heights m, speeds m/s)
+============  ===  ======================================================================================
+slice         n    content
+============  ===  ======================================================================================
+0:4           4    q of hip_r, knee_r, hip_l, knee_l (the method's state)
+4:8           4    0.1 * dq of the same joints
+8:10          2    q of ankle_r, ankle_l
+10:12         2    0.1 * dq of the ankles
+12:14         2    sin(2 pi phase), cos(2 pi phase)
+14:18         4    reference q of hip_r, knee_r, hip_l, knee_l at the phase
+18:22         4    0.1 * reference dq of the same
+22:24         2    trunk pitch, 0.1 * trunk pitch rate
+24            1    hip (pelvis) height / standing leg length
+25:27         2    pelvis forward and vertical velocity
+27:29         2    foot contact flags (right, left): heel or toe sphere within 5 mm of the floor
+29            1    the subject's walking speed (target of r_speed)
+30:30+n_act   n    previous action
+============  ===  ======================================================================================
+
+Reward (per control step; terms and default scales in ``gait_mjx.envs.rewards``)
+    Q = r_speed - p_trunk + r_survival - p_zhip - p_za - p_pd - p_effort (Eq. 27; p_effort Eq. 28);
+    ``state.metrics["reward/<term>"]`` holds each signed, scaled contribution (they sum to the reward).
+
+Reset (reference state initialisation)
+    phase ~ U[0, 1) (``reset.random_phase``; else 0); joint angles (hip, knee, ankle, trunk pitch) and
+    rates = the reference at that phase + U(+-reset.noise_q_rad) / U(+-reset.noise_dq_radps); root height
+    such that the lowest heel/toe sphere touches the floor; root velocity (``reset.root_velocity``):
+    "stance_foot" (default) sets it so that the lowest heel/toe point is at rest (consistent with the
+    reference joint rates: the stance foot does not slide and the first step has no impact), "speed"
+    sets the forward velocity to the subject's speed and the vertical one to the reference hip-height
+    rate. Body-weight support, if any, is set here.
+
+Termination (``state.done``; truncation at 10 s is brax's EpisodeWrapper's, kept in ``info["truncation"]``)
+    - hip height < ``termination.min_hip_height_frac`` * standing leg length (default 0.6), or
+    - |trunk pitch| > ``termination.max_trunk_pitch_rad`` (default 0.8 rad), or
+    - a non-foot body at the ground: a knee or the head below ``termination.min_body_height_m`` (0.1 m), or
+    - a non-finite position or velocity (observation and reward are then zeroed).
+
+state.info: ``phase`` (at the next step's start), ``prev_action``, ``torque`` (N*m, last physics step),
+``q_ref``/``dq_ref`` [7] (JOINTS order, at ``phase``), ``subject_index``, ``mass_scale``, ``rng``.
+
+Body-weight support (``support.fraction``, 0 = off): a constant vertical force fraction * m * g applied
+(``xfrc_applied``) at the trunk's (HAT's) centre of mass, as a constant-force harness unloads a patient.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from flax import struct
+from mujoco import mjx
+
+from gait_mjx.control.pd import ControlConfig, compose_torque, leg_gravity_torque, pd_torque
+from gait_mjx.data.reference import JOINTS, GaitReference, ReferenceError, SubjectReference, reference_state
+from gait_mjx.envs import rewards as R
+from gait_mjx.envs.anthropometry import body_segments
+from gait_mjx.envs.walker_model import (
+    JOINTS_QPOS_INDEX,
+    SimOptions,
+    WalkerModelConfig,
+    actuated_names,
+    build_model,
+)
+
+
+class EnvConfigError(ValueError):
+    """An env option that cannot be used (names the key and the expected value)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TerminationConfig:
+    min_hip_height_frac: float = 0.6  # of the standing leg length
+    max_trunk_pitch_rad: float = 0.8
+    min_body_height_m: float = 0.1  # knees and head
+
+
+@dataclasses.dataclass(frozen=True)
+class ResetConfig:
+    random_phase: bool = True
+    noise_q_rad: float = 0.02
+    noise_dq_radps: float = 0.1
+    # "stance_foot": root velocity such that the lowest heel/toe point is at rest (kinematically consistent
+    # with the reference joint rates, no impact at the first step); "speed": forward velocity = the
+    # subject's speed, vertical = reference hip-height rate (feet may slide at the start).
+    root_velocity: str = "stance_foot"
+
+
+@dataclasses.dataclass(frozen=True)
+class SupportConfig:
+    fraction: float = 0.0  # body-weight support, fraction of m*g carried at the trunk CoM; 0 = off
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkerEnvConfig:
+    sim: SimOptions = SimOptions()
+    model: WalkerModelConfig = WalkerModelConfig()
+    control: ControlConfig = ControlConfig()
+    reward: R.RewardConfig = R.RewardConfig()
+    termination: TerminationConfig = TerminationConfig()
+    reset: ResetConfig = ResetConfig()
+    support: SupportConfig = SupportConfig()
+    episode_length_s: float = 10.0
+    min_harmonics: int = 3
+
+    @property
+    def episode_length_steps(self) -> int:
+        return int(round(self.episode_length_s / self.sim.control_dt_s))
+
+    def validate(self) -> None:
+        self.sim.validate()
+        self.model.validate()
+        self.control.validate()
+        if not (0.0 <= self.support.fraction < 1.0):
+            raise EnvConfigError(f"support.fraction = {self.support.fraction!r}, expected 0 <= f < 1")
+        if self.episode_length_s <= 0:
+            raise EnvConfigError(f"episode_length_s = {self.episode_length_s!r} must be > 0")
+        if self.reset.root_velocity not in ("stance_foot", "speed"):
+            raise EnvConfigError(f"reset.root_velocity = {self.reset.root_velocity!r}, expected 'stance_foot' or 'speed'")
+        if self.reward.speed_sigma_mps <= 0:
+            raise EnvConfigError(f"reward.speed_sigma_mps = {self.reward.speed_sigma_mps!r} must be > 0")
+
+
+def default_env_config() -> WalkerEnvConfig:
+    """The default env config (100 Hz control over 2 ms physics, passive ankles, no support)."""
+    return WalkerEnvConfig()
+
+
+@struct.dataclass
+class WalkerSys:
+    """Everything per walker that brax's DomainRandomizationVmapWrapper swaps: model, reference, scales."""
+
+    model: mjx.Model
+    ref: GaitReference
+    mass_scale: jax.Array
+    subject_index: jax.Array
+    leg_length_m: jax.Array
+    body_mass_kg: jax.Array  # of the (scaled) model
+
+
+# Static fields of mjx.Model that may differ between subjects but are unused by this model (no height
+# fields); unified to their element-wise maximum so that all walkers share one pytree structure.
+_UNIFIABLE_STATIC = ("geom_rbound_hfield",)
+
+
+def _unify_static(models: list[mjx.Model]) -> list[mjx.Model]:
+    def walk(objs):
+        first = objs[0]
+        changes = {}
+        for f in dataclasses.fields(first):
+            vals = [getattr(o, f.name) for o in objs]
+            v0 = vals[0]
+            if dataclasses.is_dataclass(v0) and not isinstance(v0, type):
+                new = walk(vals)
+                if new is not None:
+                    changes[f.name] = new
+            elif isinstance(v0, np.ndarray) and not isinstance(v0, jax.Array):
+                if any(v.shape != v0.shape or not np.array_equal(v, v0) for v in vals[1:]):
+                    if f.name not in _UNIFIABLE_STATIC:
+                        raise EnvConfigError(f"walker models differ in static field {f.name!r}; they cannot share one batch")
+                    changes[f.name] = [np.maximum.reduce(vals)] * len(vals)
+        if not changes:
+            return None
+        return [o.replace(**{k: (v[i] if isinstance(v, list) else v[i]) for k, v in changes.items()}) for i, o in enumerate(objs)]
+
+    out = walk(models)
+    return models if out is None else out
+
+
+class WalkerEnv(Env):
+    """Planar walker tracking a subject's reference gait (see the module docstring for the tables)."""
+
+    def __init__(self, config: WalkerEnvConfig, subjects: Sequence[SubjectReference], mass_scales: Sequence[float] = (1.0,)):
+        config.validate()
+        if not subjects:
+            raise EnvConfigError("WalkerEnv: no subjects given")
+        mass_scales = tuple(float(k) for k in mass_scales)
+        if not mass_scales or any(not (0.5 <= k <= 1.5) for k in mass_scales):
+            raise EnvConfigError(f"WalkerEnv: mass_scales {mass_scales!r} must each lie in 0.5..1.5")
+        for s in subjects:
+            s.validate(where="WalkerEnv")
+            if s.harmonics < config.min_harmonics:
+                raise ReferenceError(
+                    f"WalkerEnv: subject {s.subject_id!r} has {s.harmonics} harmonics; at least "
+                    f"min_harmonics = {config.min_harmonics} are needed for a gait cycle"
+                )
+        hs = {s.harmonics for s in subjects}
+        if len(hs) != 1:
+            raise ReferenceError(f"WalkerEnv: subjects have different harmonic counts {sorted(hs)}")
+        self.config = config
+        self.subjects = list(subjects)
+        self.mass_scales = mass_scales
+        self._actuated = actuated_names(config.model)
+        self._n_act = len(self._actuated)
+        self._kp, self._kd, self._limit = config.control.gains(config.model.ankle_driven)
+
+        self.mj_models: list[mujoco.MjModel] = []
+        self.combinations: list[tuple[int, float]] = []
+        segs = []
+        for i, s in enumerate(self.subjects):
+            seg = body_segments(s.height_m, s.mass_kg, where=f"subject {s.subject_id!r}")
+            for k in mass_scales:
+                self.mj_models.append(
+                    build_model(seg, config.model, config.sim, mass_scale=k, name=f"walker_{s.subject_id}",
+                                torque_limits_nm=config.control.torque_limits())
+                )
+                self.combinations.append((i, k))
+                segs.append(seg)
+        m0 = self.mj_models[0]
+        name2id = lambda t, n: int(mujoco.mj_name2id(m0, t, n))
+        self._act_q = np.array([m0.jnt_qposadr[name2id(mujoco.mjtObj.mjOBJ_JOINT, j)] for j in self._actuated])
+        self._act_jnt = np.array([name2id(mujoco.mjtObj.mjOBJ_JOINT, j) for j in self._actuated])
+        self._act_body = np.array([m0.jnt_bodyid[j] for j in self._act_jnt])
+        self._act_ref = np.array([JOINTS.index(j) for j in self._actuated])
+        self._hipknee_q = np.array([3, 4, 6, 7])
+        self._hipknee_ref = np.array([JOINTS.index(j) for j in ("hip_r", "knee_r", "hip_l", "knee_l")])
+        self._ankle_q = np.array([5, 8])
+        self._joints_q = np.array(JOINTS_QPOS_INDEX)
+        site = lambda n: name2id(mujoco.mjtObj.mjOBJ_SITE, n)
+        self._contact_sites = np.array([site(n) for n in ("heel_r", "toe_r", "heel_l", "toe_l")])
+        self._ankle_sites = np.array([site("ankle_r"), site("ankle_l")])
+        self._nonfoot_sites = np.array([site("knee_r"), site("knee_l"), site("head")])
+        self._pelvis = name2id(mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+        self._radius = float(config.model.contact_radius_m)
+        self._dt = float(config.sim.control_dt_s)
+        self._substeps = config.sim.substeps
+        self._phys_dt = float(config.sim.timestep_s)
+
+        mjx_models = _unify_static([mjx.put_model(m, impl="jax") for m in self.mj_models])
+        refs = [GaitReference.from_subject(s) for s in self.subjects]
+        self._sys_list = [
+            WalkerSys(
+                model=mjx_models[c],
+                ref=refs[i],
+                mass_scale=jnp.asarray(k, jnp.float32),
+                subject_index=jnp.asarray(i, jnp.int32),
+                leg_length_m=jnp.asarray(segs[c].leg_length_m, jnp.float32),
+                body_mass_kg=jnp.asarray(float(self.mj_models[c].body_mass.sum()), jnp.float32),
+            )
+            for c, (i, k) in enumerate(self.combinations)
+        ]
+        self.sys = self._sys_list[0]
+
+    # ------------------------------------------------------------------ brax Env API
+    @property
+    def observation_size(self) -> int:
+        return 30 + self._n_act
+
+    @property
+    def action_size(self) -> int:
+        return self._n_act
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def dt(self) -> float:
+        return self._dt
+
+    @property
+    def n_combinations(self) -> int:
+        return len(self._sys_list)
+
+    def combination_sys(self, index: int) -> WalkerSys:
+        """The WalkerSys of combination ``index`` (subject-major over subjects x mass scales)."""
+        return self._sys_list[index]
+
+    def randomization_fn(self, num_envs: int) -> Callable[[WalkerSys], tuple[WalkerSys, WalkerSys]] | None:
+        """brax ``randomization_fn`` spreading the combinations over ``num_envs`` slots (i -> i % n).
+
+        Returns None for a single subject and mass scale. Leaves that are equal across combinations keep
+        in_axes None (not copied per env)."""
+        n = len(self._sys_list)
+        if n == 1:
+            return None
+        if num_envs < 1:
+            raise EnvConfigError(f"randomization_fn: num_envs = {num_envs!r} must be >= 1")
+        flat = [jax.tree_util.tree_flatten(s) for s in self._sys_list]
+        treedef = flat[0][1]
+        for _, td in flat[1:]:
+            if td != treedef:
+                raise EnvConfigError("walker systems differ in structure; they cannot share one batch")
+        leaves_per = list(zip(*[f[0] for f in flat]))  # per leaf: tuple over combinations
+        idx = np.arange(num_envs) % n
+        out_leaves, axes = [], []
+        for vals in leaves_per:
+            arrs = [np.asarray(v) for v in vals]
+            if all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
+                out_leaves.append(vals[0])
+                axes.append(None)
+            else:
+                out_leaves.append(jnp.asarray(np.stack(arrs)[idx]))
+                axes.append(0)
+        sys_v = jax.tree_util.tree_unflatten(treedef, out_leaves)
+        in_axes = jax.tree_util.tree_unflatten(treedef, axes)
+
+        def fn(_sys: WalkerSys) -> tuple[WalkerSys, WalkerSys]:
+            return sys_v, in_axes
+
+        return fn
+
+    def combination_of_slot(self, num_envs: int) -> np.ndarray:
+        """Combination index of each of ``num_envs`` slots (as ``randomization_fn`` lays them out)."""
+        return np.arange(num_envs) % len(self._sys_list)
+
+    # ------------------------------------------------------------------ helpers
+    def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array) -> jax.Array:
+        rs = reference_state(sys.ref, phase)
+        q = d.qpos[self._act_q]
+        dq = d.qvel[self._act_q]
+        pd = pd_torque(q, dq, rs.q[self._act_ref], rs.dq[self._act_ref], self._kp, self._kd)
+        grav = None
+        if self.config.control.gravity_compensation:
+            m = sys.model
+            grav = leg_gravity_torque(
+                d.subtree_com[self._act_body], m.body_subtreemass[self._act_body],
+                d.xanchor[self._act_jnt], d.xaxis[self._act_jnt], m.opt.gravity,
+            )
+        return compose_torque(pd, action, self.config.control.residual_scale_nm, self._limit, grav)
+
+    def _foot_contact(self, d: mjx.Data) -> jax.Array:
+        z = d.site_xpos[self._contact_sites, 2] - self._radius
+        c = (z < 0.005).astype(jnp.float32)
+        return jnp.stack([jnp.maximum(c[0], c[1]), jnp.maximum(c[2], c[3])])
+
+    def _obs(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, prev_action: jax.Array) -> jax.Array:
+        rs = reference_state(sys.ref, phase)
+        qpos, qvel = d.qpos, d.qvel
+        ang = 2.0 * jnp.pi * phase
+        obs = jnp.concatenate([
+            qpos[self._hipknee_q],
+            0.1 * qvel[self._hipknee_q],
+            qpos[self._ankle_q],
+            0.1 * qvel[self._ankle_q],
+            jnp.stack([jnp.sin(ang), jnp.cos(ang)]),
+            rs.q[self._hipknee_ref],
+            0.1 * rs.dq[self._hipknee_ref],
+            jnp.stack([qpos[2], 0.1 * qvel[2]]),
+            jnp.stack([qpos[1] / sys.leg_length_m]),
+            qvel[0:2],
+            self._foot_contact(d),
+            jnp.stack([sys.ref.speed_mps]),
+            prev_action,
+        ])
+        return obs.astype(jnp.float32)
+
+    def _fallen(self, sys: WalkerSys, d: mjx.Data) -> jax.Array:
+        t = self.config.termination
+        low_hip = d.qpos[1] < t.min_hip_height_frac * sys.leg_length_m
+        tilted = jnp.abs(d.qpos[2]) > t.max_trunk_pitch_rad
+        body_down = jnp.min(d.site_xpos[self._nonfoot_sites, 2]) < t.min_body_height_m
+        finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+        return low_hip | tilted | body_down | ~finite
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self, rng: jax.Array) -> State:
+        sys = self.sys
+        m = sys.model
+        cfg = self.config
+        rng, k_phase, k_q, k_dq = jax.random.split(rng, 4)
+        if cfg.reset.random_phase:
+            phase = jax.random.uniform(k_phase, (), jnp.float32)
+        else:
+            phase = jnp.zeros((), jnp.float32)
+        rs = reference_state(sys.ref, phase)
+        nq = self.mj_models[0].nq
+        noise_q = jax.random.uniform(k_q, (7,), jnp.float32, -1.0, 1.0) * cfg.reset.noise_q_rad
+        noise_dq = jax.random.uniform(k_dq, (7,), jnp.float32, -1.0, 1.0) * cfg.reset.noise_dq_radps
+        qj = rs.q + noise_q
+        dqj = rs.dq + noise_dq
+        qpos = jnp.zeros(nq, jnp.float32).at[self._joints_q].set(qj).at[1].set(sys.leg_length_m)
+        d = mjx.make_data(m)
+        qvel = jnp.zeros(nq, jnp.float32).at[self._joints_q].set(dqj)
+
+        def contact_points(qp):
+            return mjx.kinematics(m, d.replace(qpos=qp)).site_xpos[self._contact_sites]
+
+        pts, vel = jax.jvp(contact_points, (qpos,), (qvel,))
+        lowest = jnp.argmin(pts[:, 2])
+        bottom = pts[lowest, 2] - self._radius
+        qpos = qpos.at[1].set(sys.leg_length_m - bottom)
+        if cfg.reset.root_velocity == "stance_foot":
+            qvel = qvel.at[0].set(-vel[lowest, 0]).at[1].set(-vel[lowest, 2])
+        else:
+            qvel = qvel.at[0].set(sys.ref.speed_mps).at[1].set(rs.dheights[0])
+        force = cfg.support.fraction * sys.body_mass_kg * (-m.opt.gravity[2])
+        xfrc = jnp.zeros((self.mj_models[0].nbody, 6), jnp.float32).at[self._pelvis, 2].set(force)
+        d = d.replace(qpos=qpos, qvel=qvel, xfrc_applied=xfrc, ctrl=jnp.zeros(self.mj_models[0].nu, jnp.float32))
+        d = mjx.forward(m, d)
+        prev_action = jnp.zeros(self._n_act, jnp.float32)
+        obs = self._obs(sys, d, phase, prev_action)
+        info = {
+            "phase": phase,
+            "prev_action": prev_action,
+            "torque": jnp.zeros(self._n_act, jnp.float32),
+            "q_ref": rs.q.astype(jnp.float32),
+            "dq_ref": rs.dq.astype(jnp.float32),
+            "subject_index": sys.subject_index,
+            "mass_scale": sys.mass_scale,
+            "rng": rng,
+        }
+        metrics = {f"reward/{t}": jnp.zeros((), jnp.float32) for t in R.TERMS}
+        zero = jnp.zeros((), jnp.float32)
+        return State(pipeline_state=d, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        sys = self.sys
+        m = sys.model
+        cfg = self.config
+        action = jnp.clip(action.astype(jnp.float32), -1.0, 1.0)
+        phase0 = state.info["phase"]
+        rate = 1.0 / sys.ref.stride_time_s
+        d0 = state.pipeline_state
+        tau_hold = self._torque(sys, d0, phase0, action)
+
+        def substep(carry, j):
+            d, tau_sq = carry
+            if cfg.control.pd_at_physics_rate:
+                ph = jnp.mod(phase0 + j * self._phys_dt * rate, 1.0)
+                tau = self._torque(sys, d, ph, action)
+            else:
+                tau = tau_hold
+            d = mjx.step(m, d.replace(ctrl=tau))
+            return (d, tau_sq + jnp.square(tau)), tau
+
+        (d, tau_sq), taus = jax.lax.scan(
+            substep, (d0, jnp.zeros(self._n_act, jnp.float32)), jnp.arange(self._substeps, dtype=jnp.float32)
+        )
+        tau_last = taus[-1]
+        phase = jnp.mod(phase0 + self._dt * rate, 1.0).astype(jnp.float32)
+        rs = reference_state(sys.ref, phase)
+        done = self._fallen(sys, d).astype(jnp.float32)
+
+        ankle_z = d.site_xpos[self._ankle_sites, 2]
+        raw = {
+            "r_speed": R.r_speed(d.qvel[0], sys.ref.speed_mps, cfg.reward.speed_sigma_mps),
+            "p_trunk": R.p_trunk(d.qpos[2]),
+            "r_survival": R.r_survival(done),
+            "p_zhip": R.p_zhip(d.qpos[1], rs.heights[0]),
+            "p_za": R.p_za(ankle_z, rs.heights[1:3]),
+            "p_pd": R.p_pd(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref]),
+            "p_effort": jnp.sum(tau_sq) / self._substeps,  # Eq. 28 over the control step (mean tau^2)
+        }
+        reward, parts = R.combine(raw, cfg.reward, self._dt)
+        obs = self._obs(sys, d, phase, action)
+        ok = jnp.all(jnp.isfinite(obs)) & jnp.isfinite(reward)
+        obs = jnp.where(ok, obs, 0.0)
+        reward = jnp.where(ok, reward, 0.0)
+        metrics = {f"reward/{t}": jnp.where(ok, parts[t], 0.0).astype(jnp.float32) for t in R.TERMS}
+        info = dict(state.info)
+        info.update(
+            phase=phase, prev_action=action, torque=tau_last,
+            q_ref=rs.q.astype(jnp.float32), dq_ref=rs.dq.astype(jnp.float32),
+        )
+        return state.replace(pipeline_state=d, obs=obs, reward=reward.astype(jnp.float32), done=done, metrics=metrics, info=info)
+
+
+def walker_signals(env: WalkerEnv, state: State) -> dict[str, jax.Array]:
+    """Per-walker diagnostics of an unbatched ``state`` (vmap for batches); units in the keys' names."""
+    d = state.pipeline_state
+    return {
+        "q": d.qpos[env._joints_q],
+        "dq": d.qvel[env._joints_q],
+        "q_ref": state.info["q_ref"],
+        "dq_ref": state.info["dq_ref"],
+        "torque_nm": state.info["torque"],
+        "foot_contact": env._foot_contact(d),
+        "hip_height_m": d.qpos[1],
+        "ankle_heights_m": d.site_xpos[env._ankle_sites, 2],
+        "forward_velocity_mps": d.qvel[0],
+        "phase": state.info["phase"],
+    }
+
+
+def wrap_for_training(env: WalkerEnv, num_envs: int, episode_length: int | None = None, action_repeat: int = 1):
+    """brax's training wrap (vmap over subjects x mass scales, EpisodeWrapper, AutoReset).
+
+    Reset the result with ``jax.random.split(key, num_envs)``."""
+    from brax.envs.wrappers.training import wrap
+
+    length = env.config.episode_length_steps if episode_length is None else int(episode_length)
+    return wrap(env, episode_length=length, action_repeat=action_repeat, randomization_fn=env.randomization_fn(num_envs))
