@@ -49,6 +49,20 @@ def _valid(rec: Mapping[str, np.ndarray]) -> int:
     return int(d[0]) if d.size else len(rec["q"])
 
 
+def _ref_len(records: Mapping[str, Mapping[str, np.ndarray]]) -> int:
+    """Samples of the reference worth drawing: up to the last fall (a fallen walker is frozen)."""
+    return max(_valid(r) for r in records.values())
+
+
+def _mark_falls(ax, records: Mapping[str, Mapping[str, np.ndarray]], dt: float) -> None:
+    for ctrl, rec in records.items():
+        n = _valid(rec)
+        if n < len(rec["q"]):
+            ax.axvline((n + 1) * dt, color=COLORS.get(ctrl), ls=":", lw=1.2)
+            ax.annotate("fall", xy=((n + 1) * dt, 1.0), xycoords=("data", "axes fraction"), color=COLORS.get(ctrl),
+                        fontsize=7, ha="right", va="top", rotation=90)
+
+
 def _shade_kept(ax, kept_ranges_s: Sequence[Sequence[float]] | None):
     if kept_ranges_s:
         ax.axvspan(kept_ranges_s[0][0], kept_ranges_s[-1][1], color="tab:green", alpha=0.06, lw=0)
@@ -73,11 +87,13 @@ def joint_tracking(
         j = JOINTS.index(name)
         for row, (key, ref_key, unit) in enumerate((("q", "q_ref", "deg"), ("dq", "dq_ref", "deg/s"))):
             ax = axes[row, col]
-            ax.plot(t, np.degrees(first[ref_key][:, j]), color=COLORS["reference"], lw=1.6, ls="--", label=LABELS["reference"])
+            nr = _ref_len(records)
+            ax.plot(t[:nr], np.degrees(first[ref_key][:nr, j]), color=COLORS["reference"], lw=1.6, ls="--", label=LABELS["reference"])
             for ctrl, rec in records.items():
                 n = _valid(rec)
                 ax.plot(t[:n], np.degrees(rec[key][:n, j]), color=COLORS.get(ctrl), lw=1.0, label=LABELS.get(ctrl, ctrl))
             _shade_kept(ax, kept_ranges_s)
+            _mark_falls(ax, records, dt)
             ax.set_ylabel(f"{name} {'angle' if row == 0 else 'velocity'} ({unit})")
             ax.grid(alpha=0.3)
             if row == 1:
@@ -106,6 +122,7 @@ def tracking_error(
             t = _time(rec, dt)[:n]
             ax.plot(t, np.abs(rec["q"][:n, j] - rec["q_ref"][:n, j]), color=COLORS.get(ctrl), lw=0.9, label=LABELS.get(ctrl, ctrl))
         ax.axhline(threshold_rad, color="tab:red", ls=":", lw=1.2, label=f"{threshold_rad} rad")
+        _mark_falls(ax, records, dt)
         ax.set_title(name)
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
@@ -135,6 +152,7 @@ def torques(
             t = _time(rec, dt)[:n]
             ax.plot(t, rec["torque_nm"][:n, col], color=COLORS.get(ctrl), lw=0.9, label=LABELS.get(ctrl, ctrl))
         _shade_kept(ax, kept_ranges_s)
+        _mark_falls(ax, records, dt)
         ax.set_title(name)
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
@@ -151,7 +169,7 @@ def limit_cycles(
     path: pathlib.Path,
     kept_ranges_s: Sequence[Sequence[float]] | None,
     title: str = "",
-    joints: Sequence[str] = ("hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l"),
+    joints: Sequence[str] = ("hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l", "trunk"),
 ) -> pathlib.Path:
     """Phase portraits q against dq over the kept cycles: a closed loop means a periodic gait."""
     plt = _plt()
@@ -199,11 +217,13 @@ def heights(
         first = next(iter(records.values()))
         t = _time(first, dt)
         if ref_heights is not None:
-            ax.plot(t, ref_heights[:, col], color=COLORS["reference"], ls="--", lw=1.4, label="reference")
+            nr = _ref_len(records)
+            ax.plot(t[:nr], ref_heights[:nr, col], color=COLORS["reference"], ls="--", lw=1.4, label="reference")
         for ctrl, rec in records.items():
             n = _valid(rec)
             y = rec["hip_height_m"] if col == 0 else rec["ankle_heights_m"][:, col - 1]
             ax.plot(t[:n], y[:n], color=COLORS.get(ctrl), lw=0.9, label=LABELS.get(ctrl, ctrl))
+        _mark_falls(ax, records, dt)
         ax.set_title(f"{names[col]} height")
         ax.set_xlabel("time (s)")
         ax.set_ylabel("height above floor (m)")

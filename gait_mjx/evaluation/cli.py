@@ -1,0 +1,127 @@
+"""``gait-mjx eval`` and ``gait-mjx sweep`` (heavy imports inside the handlers)."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+
+def _heldout_default() -> pathlib.Path:
+    return pathlib.Path(__file__).resolve().parents[2] / "assets" / "references" / "heldout.json"
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--subjects", nargs="+", metavar="ID", default=None, help="subject ids to evaluate (default: all)")
+    p.add_argument("--reference", metavar="FILE", default=None,
+                   help="reference file whose subjects to evaluate (default: the run's own subjects)")
+    p.add_argument("--mass-scales", nargs="+", type=float, metavar="K", default=None,
+                   help="link-mass scales (1.0 = nominal; always added). Default: 0.95 1.0 1.05 on CPU, 0.9..1.1 in 0.025 steps on GPU")
+    p.add_argument("--transient-cycles", type=int, default=2, help="gait cycles dropped at the start (default 2)")
+    p.add_argument("--keep-cycles", type=int, default=10, help="stable gait cycles kept (default 10, the method's)")
+    p.add_argument("--steps", type=int, default=None, help="control steps per rollout (default: enough for the cycles)")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "eval", help="evaluate a trained run against plain PD: metrics, figures, video, report",
+        description="Deterministic rollouts of the run's policy and of plain PD (same gains, residual off) for every "
+        "subject x link-mass scale in one vmap; writes DIR/eval/report.md, metrics.json, figures/ and videos/.",
+    )
+    p.add_argument("--run-dir", required=True, metavar="DIR", help="run folder written by gait-mjx train")
+    _add_common(p)
+    p.add_argument("--heldout", metavar="FILE", default=str(_heldout_default()),
+                   help="also evaluate the subjects of this reference file as held-out (generalisation); default "
+                   "assets/references/heldout.json when it exists")
+    p.add_argument("--no-heldout", action="store_true", help="do not add held-out subjects")
+    p.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/eval)")
+    p.add_argument("--videos", type=int, default=1, help="number of subjects to render a video of (0 = none; default 1)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_eval)
+
+    s = subparsers.add_parser(
+        "sweep", help="evaluate over subjects x mass scales x PD gains (x seeds) in one vmap",
+        description="Sweep of PD gains (factors on the env's gains), link-mass scales and seeds. With --run-dir the "
+        "run's policy and PD are swept; without it only PD on the default env config (e.g. to tune gains).",
+    )
+    s.add_argument("--run-dir", metavar="DIR", default=None, help="run folder (omit to sweep PD alone on the default env)")
+    _add_common(s)
+    s.add_argument("--kp-scales", nargs="+", type=float, default=[1.0], metavar="F", help="factors on every Kp (default 1)")
+    s.add_argument("--kd-scales", nargs="+", type=float, default=[1.0], metavar="F", help="factors on every Kd (default 1)")
+    s.add_argument("--seeds", nargs="+", type=int, default=[0], metavar="S", help="reset seeds (with --noisy-reset)")
+    s.add_argument("--noisy-reset", action="store_true", help="use the config's reset noise (else deterministic)")
+    s.add_argument("--controllers", nargs="+", choices=("policy", "pd"), default=None, help="default: policy pd (pd without --run-dir)")
+    s.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/sweep or runs/sweep)")
+    s.set_defaults(func=_sweep)
+
+
+def _cycles(args):
+    from gait_mjx.evaluation.metrics import CycleConfig
+
+    return CycleConfig(transient_cycles=args.transient_cycles, keep_cycles=args.keep_cycles)
+
+
+def _eval(args) -> int:
+    from gait_mjx.evaluation.evaluate import evaluate, load_run, select_subjects
+    from gait_mjx.evaluation.rollouts import check_mass_scales
+
+    if args.mass_scales is not None:
+        check_mass_scales(args.mass_scales)  # fail before loading anything
+    cycles = _cycles(args)
+    policy = load_run(args.run_dir)
+    heldout = None if args.no_heldout else args.heldout
+    subjects, trained, src = select_subjects(policy, args.reference, args.subjects, heldout)
+    out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "eval"
+    results = evaluate(
+        policy, subjects, trained, mass_scales=args.mass_scales, cycles=cycles, out_dir=out,
+        figures=not args.no_figures, video=args.videos, n_steps=args.steps, run_dir=args.run_dir, reference_source=src,
+    )
+    _print_summary(results)
+    return 0
+
+
+def _print_summary(results) -> None:
+    from gait_mjx.evaluation.report import _ms, _pct
+
+    print("subject      controller  hip RMSE (rad)      knee RMSE (rad)     fell   reduction hip/knee")
+    for sid, e in results["subjects"].items():
+        for ctrl in ("policy", "pd"):
+            m = e[ctrl]
+            r = m.get("rmse_rad") or {}
+            red = e["comparison"]["rmse_reduction_pct"] if ctrl == "policy" else {}
+            print(f"{sid:12s} {ctrl:10s}  {_ms(r.get('hip'), 4):18s}  {_ms(r.get('knee'), 4):18s}  {'yes' if m['fell'] else 'no ':5s}"
+                  + (f"  {_pct(red.get('hip'))} / {_pct(red.get('knee'))}" if red else ""))
+
+
+def _sweep(args) -> int:
+    from gait_mjx.evaluation import sweep as S
+    from gait_mjx.evaluation.rollouts import check_mass_scales
+
+    check_mass_scales(args.mass_scales or [1.0])
+    cycles = _cycles(args)
+    if args.run_dir:
+        from gait_mjx.evaluation.evaluate import load_run, select_subjects
+
+        policy = load_run(args.run_dir)
+        subjects, _, _ = select_subjects(policy, args.reference, args.subjects, None)
+        env_config, act, obs_size = policy.env_config, policy.act, policy.observation_size
+        controllers = args.controllers or ["policy", "pd"]
+        out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "sweep"
+    else:
+        from gait_mjx.data.reference import default_reference_path, load_references
+        from gait_mjx.envs.walker_env import default_env_config
+
+        subjects = load_references(args.reference or default_reference_path(), args.subjects)
+        env_config, act, obs_size = default_env_config(), None, None
+        controllers = args.controllers or ["pd"]
+        if "policy" in controllers:
+            raise S.RolloutError("controller 'policy' needs --run-dir (a trained run)")
+        out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / "sweep"
+    result = S.sweep(
+        env_config, subjects, act, controllers=controllers, mass_scales=args.mass_scales or [1.0],
+        kp_scales=args.kp_scales, kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps,
+        noisy_reset=args.noisy_reset, observation_size=obs_size,
+    )
+    md, js = S.write(result, out)
+    print(S.table(result))
+    print(f"sweep: wrote {md} and {js}")
+    return 0

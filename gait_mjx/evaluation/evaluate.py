@@ -1,0 +1,414 @@
+"""The evaluation of a run: rollouts -> metrics -> comparison, robustness, generalisation -> figures, video, report.
+
+    results = evaluate(policy, subjects, trained_ids, out_dir=run_dir / "eval")
+
+``policy`` is anything with ``act(obs) -> action`` (batched, jit-able), ``observation_size``,
+``env_config`` and ``subjects`` - the trainer's ``TrainedPolicy`` (``load_run``) or a test policy
+(``SimplePolicy``). Subjects the policy did not train on (``trained_ids``) are its generalisation test.
+All subjects x link-mass scales x {policy, pd} run in one vmap per harmonic count (one compile).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import math
+import pathlib
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from gait_mjx.evaluation import metrics as M
+from gait_mjx.evaluation.rollouts import (
+    Rollout,
+    RolloutError,
+    check_mass_scales,
+    eval_env_config,
+    rollout_steps,
+    run_rollouts,
+)
+
+NOMINAL = 1.0
+DEFAULT_MASS_SCALES_CPU = (0.95, 1.0, 1.05)
+DEFAULT_MASS_SCALES_GPU = (0.9, 0.925, 0.95, 0.975, 1.0, 1.025, 1.05, 1.075, 1.1)
+
+
+class EvaluationError(ValueError):
+    """An evaluation that cannot run as asked (no checkpoint, incompatible subjects, bad option)."""
+
+
+@dataclasses.dataclass
+class SimplePolicy:
+    """A policy given by a function (tests; evaluating PD before a run exists)."""
+
+    act: Callable
+    observation_size: int
+    env_config: Any
+    subjects: list
+    name: str = "simple"
+
+
+def default_mass_scales() -> tuple[float, ...]:
+    import jax
+
+    return DEFAULT_MASS_SCALES_GPU if jax.default_backend() == "gpu" else DEFAULT_MASS_SCALES_CPU
+
+
+# ----------------------------------------------------------------------------------------------
+# run folders
+
+
+def find_checkpoints(run_dir: pathlib.Path) -> list[pathlib.Path]:
+    """Checkpoint step folders under run_dir/checkpoints (Orbax: one numbered folder per saved step)."""
+    ck = pathlib.Path(run_dir) / "checkpoints"
+    if not ck.is_dir():
+        return []
+    return sorted((p for p in ck.iterdir() if p.is_dir() and p.name.split("_")[-1].isdigit() and any(p.iterdir())),
+                  key=lambda p: int(p.name.split("_")[-1]))
+
+
+def load_run(run_dir: str | pathlib.Path):
+    """The trained policy of ``run_dir`` (``gait_mjx.training.run.load_trained_policy``), with clear errors."""
+    run_dir = pathlib.Path(run_dir)
+    if not run_dir.is_dir():
+        raise EvaluationError(f"{run_dir}: no such run folder (train one first: make train, or gait-mjx train --run-dir {run_dir})")
+    if not find_checkpoints(run_dir):
+        raise EvaluationError(
+            f"{run_dir}: no checkpoint under {run_dir / 'checkpoints'} (the run has not saved one yet; train longer or "
+            f"point --run-dir at a finished run)"
+        )
+    try:
+        from gait_mjx.training.run import load_trained_policy
+    except ImportError as e:
+        raise EvaluationError(f"cannot load a trained policy: the trainer (gait_mjx.training.run) is not available ({e})") from e
+    return load_trained_policy(run_dir)
+
+
+def select_subjects(policy, reference: str | pathlib.Path | None, subject_ids: Sequence[str] | None, heldout: str | pathlib.Path | None):
+    """The subjects to evaluate: from ``reference`` (a file) or the policy's own, optionally filtered by
+    ``subject_ids``; plus those of ``heldout`` (a file of subjects not trained on) when given. Returns
+    (subjects, trained_ids, source description)."""
+    from gait_mjx.data.reference import load_references
+
+    trained = [s.subject_id for s in policy.subjects]
+    if reference is not None:
+        subjects = load_references(reference, subject_ids)
+        src = str(reference)
+    else:
+        subjects = list(policy.subjects)
+        src = "the run's training subjects"
+        if subject_ids:
+            by_id = {s.subject_id: s for s in subjects}
+            extra = []
+            if heldout is not None and pathlib.Path(heldout).is_file():
+                extra = load_references(heldout)
+                by_id.update({s.subject_id: s for s in extra if s.subject_id not in by_id})
+            missing = [i for i in subject_ids if i not in by_id]
+            if missing:
+                raise EvaluationError(
+                    f"subjects {missing} are not among the run's training subjects {trained}"
+                    + (f" or {heldout}" if extra else "") + "; give --reference FILE holding them"
+                )
+            subjects = [by_id[i] for i in subject_ids]
+            heldout = None
+    if heldout is not None and pathlib.Path(heldout).is_file():
+        have = {s.subject_id for s in subjects}
+        add = [s for s in load_references(heldout) if s.subject_id not in have]
+        if add:
+            subjects = subjects + add
+            src += f" + held-out {heldout}"
+    return subjects, trained, src
+
+
+# ----------------------------------------------------------------------------------------------
+# evaluation
+
+
+def _groups_by_harmonics(subjects):
+    g: dict[int, list] = {}
+    for s in subjects:
+        g.setdefault(s.harmonics, []).append(s)
+    return list(g.values())
+
+
+def _check_compatible(env, policy) -> None:
+    if int(env.observation_size) != int(policy.observation_size):
+        raise EvaluationError(
+            f"subjects {[s.subject_id for s in env.subjects]}: the env gives observations of size {env.observation_size}, "
+            f"the policy takes {policy.observation_size} (a different env config, e.g. driven ankles); evaluate them "
+            f"with a policy trained on a matching env"
+        )
+
+
+def reference_heights(subject, phase: np.ndarray) -> np.ndarray:
+    """Reference hip and ankle heights [T, 3] of ``subject`` at ``phase`` [T] (NumPy Fourier evaluation)."""
+    from gait_mjx.data.fourier import design_matrix
+
+    a = design_matrix(np.asarray(phase, np.float64), subject.harmonics)
+    return a @ np.asarray(subject.height_coeffs).T
+
+
+def _rmse_pair(m: dict | None, joint: str):
+    r = (m or {}).get("rmse_rad") or {}
+    v = r.get(joint)
+    return None if v is None else v[0]
+
+
+def evaluate(
+    policy,
+    subjects: Sequence,
+    trained_ids: Sequence[str] = (),
+    mass_scales: Sequence[float] | None = None,
+    cycles: M.CycleConfig = M.CycleConfig(),
+    out_dir: str | pathlib.Path | None = None,
+    figures: bool = True,
+    video: int = 1,
+    n_steps: int | None = None,
+    deterministic_reset: bool = True,
+    run_dir: str | pathlib.Path | None = None,
+    reference_source: str = "",
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Evaluate ``policy`` and plain PD on ``subjects`` x ``mass_scales``; write the report when ``out_dir``.
+
+    ``video``: number of subjects whose policy rollout is rendered (0 = none). Returns the results dict
+    (what metrics.json holds)."""
+    t_start = time.time()
+    if not subjects:
+        raise EvaluationError("no subjects to evaluate")
+    scales = check_mass_scales(default_mass_scales() if mass_scales is None else mass_scales)
+    if NOMINAL not in scales:
+        scales = tuple(sorted(scales + (NOMINAL,)))
+    env_cfg = eval_env_config(policy.env_config, deterministic_reset)
+
+    from gait_mjx.envs.walker_env import WalkerEnv
+
+    rollouts: list[Rollout] = []
+    for group in _groups_by_harmonics(subjects):
+        env = WalkerEnv(env_cfg, group, scales)
+        _check_compatible(env, policy)
+        steps = n_steps or rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
+        log(f"eval: {len(group)} subject(s) x {len(scales)} mass scale(s) x 2 controllers = "
+            f"{2 * env.n_combinations} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
+        t0 = time.time()
+        rollouts.append(run_rollouts(env, policy.act, steps, controllers=("policy", "pd")))
+        log(f"eval: rollouts done in {time.time() - t0:.1f} s")
+
+    by_id = {s.subject_id: s for s in subjects}
+    trained_ids = set(trained_ids)
+    results: dict[str, Any] = {
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "run_dir": None if run_dir is None else str(run_dir),
+        "reference_source": reference_source,
+        "protocol": {
+            "dt": rollouts[0].dt,
+            "duration_s": max(r.n_steps * r.dt for r in rollouts),
+            "transient_cycles": cycles.transient_cycles,
+            "keep_cycles": cycles.keep_cycles,
+            "error_threshold_rad": cycles.error_threshold_rad,
+            "strike_debounce": {"min_off_s": cycles.min_off_s, "min_on_s": cycles.min_on_s, "min_interval_s": cycles.min_interval_s},
+            "mass_scales": list(scales),
+            "deterministic_reset": deterministic_reset,
+            "pd_baseline": "same env, same gains and torque limits, residual action zero (= control.residual_scale_nm 0)",
+        },
+        "control": {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))},
+        "method": _method_doc(),
+        "subjects": {},
+        "notes": [],
+    }
+    records: dict[tuple[str, float, str], tuple[Rollout, int, dict]] = {}
+    for r in rollouts:
+        for i, slot in enumerate(r.slots):
+            s = by_id[slot["subject_id"]]
+            m = M.walker_metrics(r.walker(i), r.dt, cycles, subject_speed_mps=s.speed_mps)
+            records[(slot["subject_id"], slot["mass_scale"], slot["controller"])] = (r, i, m)
+
+    # nominal: per subject
+    for s in subjects:
+        sid = s.subject_id
+        entry: dict[str, Any] = {
+            "trained_on": sid in trained_ids,
+            "reference": {"speed_mps": s.speed_mps, "stride_time_s": s.stride_time_s, "height_m": s.height_m, "mass_kg": s.mass_kg},
+        }
+        for ctrl in ("policy", "pd"):
+            m = dict(records[(sid, NOMINAL, ctrl)][2])
+            m["falls"] = int(m["fell"])
+            if m.get("rmse_rad") is None:
+                m["torque_range_nm"] = None
+                m["torque_rate_rms"] = None
+            entry[ctrl] = m
+        entry["comparison"] = _compare(entry["policy"], entry["pd"])
+        results["subjects"][sid] = entry
+        for ctrl in ("policy", "pd"):
+            m = entry[ctrl]
+            if not m["cycles"]["enough"]:
+                why = f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "too few foot strikes"
+                results["notes"].append(
+                    f"{sid} / {ctrl}: {m['cycles']['kept']} of {cycles.keep_cycles} stable cycles ({why}); its numbers "
+                    f"are over the cycles found" + ("" if m["cycles"]["kept"] else " - none, so no tracking numbers")
+                )
+    results["overall"] = _overall(results["subjects"])
+    results["robustness"] = _robustness(records, subjects, scales)
+    results["generalisation"] = {
+        "trained_subjects": sorted(trained_ids),
+        "heldout_subjects": [s.subject_id for s in subjects if s.subject_id not in trained_ids],
+    }
+    if results["generalisation"]["heldout_subjects"]:
+        results["generalisation"]["heldout_overall"] = _overall(
+            {k: v for k, v in results["subjects"].items() if not v["trained_on"]}
+        )
+        results["generalisation"]["trained_overall"] = _overall({k: v for k, v in results["subjects"].items() if v["trained_on"]})
+
+    if out_dir is not None:
+        out_dir = pathlib.Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if figures:
+            results["figures"] = _figures(results, records, by_id, out_dir, run_dir, log)
+        if video > 0:
+            results["video"] = _videos(results, records, subjects[:video], out_dir, log)
+        results["elapsed_s"] = time.time() - t_start
+        from gait_mjx.evaluation.report import write_report
+
+        md, js = write_report(results, out_dir)
+        log(f"eval: wrote {md} and {js}")
+    results["elapsed_s"] = time.time() - t_start
+    return results
+
+
+def _method_doc() -> dict[str, Any]:
+    d = json.loads(json.dumps(M.METHOD))
+    return d
+
+
+def _compare(p: dict, b: dict) -> dict[str, Any]:
+    out: dict[str, Any] = {"rmse_reduction_pct": {}, "torque_rate_reduction_pct": {}}
+    for j in ("hip", "knee") + M.TRACKED:
+        out["rmse_reduction_pct"][j] = M.reduction_pct(_rmse_pair(p, j), _rmse_pair(b, j))
+    tp, tb = p.get("torque_rate_rms") or {}, b.get("torque_rate_rms") or {}
+    for k in tp:
+        out["torque_rate_reduction_pct"][k] = M.reduction_pct(tp.get(k), tb.get(k))
+    out["effort_reduction_pct"] = M.reduction_pct(p.get("effort_nm2"), b.get("effort_nm2"))
+    return out
+
+
+def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for ctrl in ("policy", "pd"):
+        ms = [v[ctrl] for v in subjects.values()]
+        o: dict[str, Any] = {"n": len(ms), "falls": int(sum(m["falls"] for m in ms))}
+        o["rmse_rad"] = {j: M.pooled_mean_sd([(m.get("rmse_rad") or {}).get(j) for m in ms]) for j in ("hip", "knee") + M.TRACKED}
+        rng: dict[str, list[float]] = {}
+        for m in ms:
+            for k, v in (m.get("torque_range_nm") or {}).items():
+                rng[k] = [min(rng[k][0], v[0]), max(rng[k][1], v[1])] if k in rng else list(v)
+        o["torque_range_nm"] = rng
+        rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]
+        rates = [r for r in rates if r is not None]
+        o["torque_rate_rms"] = float(np.mean(rates)) if rates else None
+        eff = [m.get("effort_nm2") for m in ms if m.get("effort_nm2") is not None]
+        o["effort_nm2"] = float(np.mean(eff)) if eff else None
+        st = []
+        for m in ms:
+            v = (m.get("time_to_below_threshold_s") or {})
+            h, k = v.get("hip"), v.get("knee")
+            st.append(None if h is None or k is None else max(h, k))
+        o["time_to_below_threshold_s"] = None if (not st or any(x is None for x in st)) else float(np.mean(st))
+        out[ctrl] = o
+    out["reduction_pct"] = {
+        j: M.reduction_pct((out["policy"]["rmse_rad"].get(j) or [None])[0], (out["pd"]["rmse_rad"].get(j) or [None])[0])
+        for j in ("hip", "knee")
+    }
+    out["torque_rate_reduction_pct"] = M.reduction_pct(out["policy"]["torque_rate_rms"], out["pd"]["torque_rate_rms"])
+    return out
+
+
+def _robustness(records, subjects, scales) -> dict[str, Any]:
+    out: dict[str, Any] = {"mass_scales": list(scales), "subjects": {}}
+    worst: dict[str, dict[str, float | None]] = {"policy": {}, "pd": {}}
+    if len(scales) < 2:
+        return out
+    for s in subjects:
+        sid = s.subject_id
+        out["subjects"][sid] = {}
+        for ctrl in ("policy", "pd"):
+            nominal = records[(sid, NOMINAL, ctrl)][2]
+            row = {}
+            for k in scales:
+                m = records[(sid, k, ctrl)][2]
+                e = {
+                    "rmse_rad": {j: _rmse_pair(m, j) for j in ("hip", "knee")},
+                    "fell": bool(m["fell"]),
+                    "cycles_kept": m["cycles"]["kept"],
+                }
+                e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
+                row[str(float(k))] = e
+                if abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL:
+                    for j in ("hip", "knee"):
+                        c = e["change_pct"][j]
+                        if c is not None:
+                            worst[ctrl][j] = c if worst[ctrl].get(j) is None else max(worst[ctrl][j], c)
+            out["subjects"][sid][ctrl] = row
+    out["worst_change_pct_within_5pct"] = worst
+    lim = M.METHOD["mass_robustness_max_increase_pct"]
+    out["policy_within_method_bounds"] = {
+        j: (None if worst["policy"].get(j) is None else bool(worst["policy"][j] < lim[j])) for j in ("hip", "knee")
+    }
+    return out
+
+
+def _figures(results, records, by_id, out_dir: pathlib.Path, run_dir, log) -> dict[str, Any]:
+    from gait_mjx.evaluation import plots
+
+    fig_dir = out_dir / "figures"
+    figs: dict[str, Any] = {"overall": {}, "subjects": {}}
+    for sid, entry in results["subjects"].items():
+        recs = {}
+        for ctrl in ("policy", "pd"):
+            r, i, _ = records[(sid, NOMINAL, ctrl)]
+            recs[ctrl] = r.walker(i)
+        kept = entry["policy"]["cycles"]["kept_ranges_s"] or entry["pd"]["cycles"]["kept_ranges_s"]
+        dt = results["protocol"]["dt"]
+        title = f"subject {sid}:"
+        f = {}
+        f["joints"] = str(plots.joint_tracking(recs, dt, fig_dir / f"{sid}_joints.png", title, kept))
+        f["errors"] = str(plots.tracking_error(recs, dt, fig_dir / f"{sid}_errors.png", title))
+        f["torques"] = str(plots.torques(recs, dt, fig_dir / f"{sid}_torques.png", title, kept))
+        f["limit_cycles"] = str(plots.limit_cycles(recs, dt, fig_dir / f"{sid}_limit_cycles.png", kept, title))
+        ref_h = reference_heights(by_id[sid], recs["policy"]["phase"])
+        f["heights"] = str(plots.heights(recs, dt, fig_dir / f"{sid}_heights.png", ref_h, title))
+        figs["subjects"][sid] = f
+    figs["overall"]["rmse_comparison"] = str(plots.rmse_comparison(results["subjects"], fig_dir / "rmse_comparison.png"))
+    rob = results.get("robustness") or {}
+    if rob.get("subjects"):
+        figs["overall"]["robustness"] = str(plots.robustness(rob["subjects"], fig_dir / "robustness.png"))
+    if run_dir is not None:
+        p = plots.training_curve(pathlib.Path(run_dir) / "metrics.jsonl", fig_dir / "training_return.png")
+        if p is None:
+            log(f"eval: no training return curve ({pathlib.Path(run_dir) / 'metrics.jsonl'} missing or without return values)")
+        figs["overall"]["training_return"] = None if p is None else str(p)
+    log(f"eval: figures in {fig_dir}")
+    return figs
+
+
+def _videos(results, records, subjects, out_dir: pathlib.Path, log) -> dict[str, Any]:
+    from gait_mjx.evaluation.video import render_video
+
+    out: dict[str, Any] = {"files": []}
+    for s in subjects:
+        r, i, m = records[(s.subject_id, NOMINAL, "policy")]
+        rec = r.walker(i)
+        n = len(rec["qpos"])
+        if m["fell"]:  # show the fall and a moment after
+            n = min(n, int(m["fall_time_s"] / r.dt) + int(0.5 / r.dt))
+        res = render_video(r.mj_model(i), rec["qpos"][:n], r.dt, out_dir / "videos" / f"{s.subject_id}_policy.mp4")
+        log(f"eval: {res.message}")
+        out["files"].append({"subject": s.subject_id, "path": None if res.path is None else str(res.path), "backend": res.backend, "message": res.message})
+        if res.path is None:
+            break  # no GL here: the same for every subject
+    first = out["files"][0] if out["files"] else {}
+    out["path"] = first.get("path")
+    out["message"] = first.get("message", "")
+    out["backend"] = first.get("backend")
+    return out

@@ -1,0 +1,270 @@
+"""``report.md`` and ``metrics.json`` of an evaluation: the method's numbers beside ours, and the figures.
+
+``metrics.json`` (format ``gait_mjx.eval/1``) holds at least, for every evaluated subject and
+controller (``policy`` = PD + DDPG residual, ``pd`` = the same PD with the residual off):
+
+    subjects.<id>.<controller>.rmse_rad.<joint> = [mean, sd]   over the kept stable cycles (rad)
+        joint: hip, knee (both legs averaged per cycle), hip_r, hip_l, knee_r, knee_l
+    subjects.<id>.<controller>.falls             number of nominal rollouts that fell (0 or 1 per seed)
+    subjects.<id>.<controller>.torque_range_nm   {<actuator>|hip|knee: [min, max]} over the kept cycles
+    subjects.<id>.<controller>.torque_rate_rms   {<actuator>|hip|knee|all: RMS of d tau/dt} (N*m/s)
+
+plus ``rmse_deg``, ``max_error_rad``, ``time_to_below_threshold_s``, ``effort_nm2``, ``speed_mps``,
+``cycles``; ``subjects.<id>.comparison`` (policy against PD, reduction in %), ``overall`` (mean +- sd over
+subjects), ``robustness`` (RMSE change in % per link-mass scale), ``method`` (the article's numbers).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+from typing import Any, Mapping
+
+from gait_mjx.evaluation.metrics import METHOD, TRACKED
+
+FORMAT = "gait_mjx.eval/1"
+JOINT_KEYS = ("hip", "knee") + TRACKED
+
+
+def _f(x: Any, nd: int = 3) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "∞" if x > 0 else "–"
+    return f"{x:.{nd}f}"
+
+
+def _ms(v: Any, nd: int = 3) -> str:
+    if not v:
+        return "–"
+    return f"{_f(v[0], nd)} ± {_f(v[1], nd)}"
+
+
+def _pct(x: Any) -> str:
+    return "–" if x is None else f"{x:+.1f} %"
+
+
+def _rng(v: Any) -> str:
+    return "–" if not v else f"{v[0]:.1f} .. {v[1]:.1f}"
+
+
+def _rel(path: str | None, base: pathlib.Path) -> str | None:
+    if not path:
+        return None
+    p = pathlib.Path(path)
+    try:
+        return str(p.relative_to(base))
+    except ValueError:
+        return str(p)
+
+
+def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
+    """The report as Markdown text (figure links relative to ``out_dir``)."""
+    out_dir = pathlib.Path(out_dir)
+    P = results["protocol"]
+    subj = results["subjects"]
+    L: list[str] = []
+    L.append(f"# Evaluation of `{results.get('run_dir', '?')}`")
+    L.append("")
+    L.append(
+        f"Deterministic rollouts (no exploration noise, no auto-reset) of the trained policy (**PD + DDPG residual**) "
+        f"and of **plain PD** (same gains, residual off) on the MJX walker; {P['duration_s']:.1f} s per rollout at "
+        f"{1 / P['dt']:.0f} Hz. Gait cycles from right-foot strikes (debounced rising edges of contact); the first "
+        f"{P['transient_cycles']} cycles are dropped as transient and the next {P['keep_cycles']} kept. RMSE per cycle, "
+        f"then mean ± sd (sample sd) over the kept cycles; hip/knee = both legs averaged."
+    )
+    gains = results.get("control") or {}
+    if gains:
+        L.append("")
+        L.append("Control: " + ", ".join(f"{k} = {v:g}" for k, v in gains.items() if isinstance(v, (int, float)) and not isinstance(v, bool)))
+    L.append("")
+    # ---- headline: method beside ours
+    ov = results.get("overall", {})
+    L.append("## The method's numbers beside ours")
+    L.append("")
+    L.append("| quantity | method (article) | ours: PD + DDPG | ours: PD only |")
+    L.append("|---|---|---|---|")
+    for j in ("hip", "knee"):
+        mm, ms = METHOD["rmse_rad"][j]
+        L.append(f"| {j} RMSE (rad), mean ± sd over subjects | {mm:.3f} ± {ms:.3f} | {_ms((ov.get('policy') or {}).get('rmse_rad', {}).get(j), 4)} | {_ms((ov.get('pd') or {}).get('rmse_rad', {}).get(j), 4)} |")
+    for j in ("hip", "knee"):
+        red = (ov.get("reduction_pct") or {}).get(j)
+        L.append(f"| {j} RMSE reduction vs PD | ≈ {METHOD['reduction_vs_pd_pct']:.0f} % | {_pct(red).replace('+', '')} | (baseline) |")
+    for j in ("hip", "knee"):
+        lo, hi = METHOD["torque_range_nm"][j]
+        L.append(f"| {j} torque range (N·m), all subjects | {lo:g} .. {hi:g} | {_rng((ov.get('policy') or {}).get('torque_range_nm', {}).get(j))} | {_rng((ov.get('pd') or {}).get('torque_range_nm', {}).get(j))} |")
+    L.append(f"| torque-rate RMS (N·m/s), mean over subjects | lower than PD | {_f((ov.get('policy') or {}).get('torque_rate_rms'), 1)} | {_f((ov.get('pd') or {}).get('torque_rate_rms'), 1)} |")
+    L.append(f"| time until error stays < {P['error_threshold_rad']} rad (s), worst joint, mean over subjects | \"fast transient\" | {_f((ov.get('policy') or {}).get('time_to_below_threshold_s'), 2)} | {_f((ov.get('pd') or {}).get('time_to_below_threshold_s'), 2)} |")
+    L.append(f"| falls (nominal rollouts) | none in 10 s | {(ov.get('policy') or {}).get('falls', '–')} / {(ov.get('policy') or {}).get('n', '–')} | {(ov.get('pd') or {}).get('falls', '–')} / {(ov.get('pd') or {}).get('n', '–')} |")
+    rob = results.get("robustness") or {}
+    worst = rob.get("worst_change_pct_within_5pct") or {}
+    for j in ("hip", "knee"):
+        lim = METHOD["mass_robustness_max_increase_pct"][j]
+        L.append(f"| {j} RMSE change under ±5 % link mass (worst subject) | < +{lim:g} % | {_pct((worst.get('policy') or {}).get(j))} | {_pct((worst.get('pd') or {}).get(j))} |")
+    L.append("")
+    if results.get("notes"):
+        for n in results["notes"]:
+            L.append(f"> {n}")
+        L.append("")
+    # ---- per-subject comparison table (Table 2)
+    L.append("## Policy against PD, per subject (the article's Table 2)")
+    L.append("")
+    L.append("| subject | trained on | controller | hip RMSE (rad) | knee RMSE (rad) | hip RMSE (deg) | knee RMSE (deg) | max err (rad) | torque-rate RMS (N·m/s) | effort (N²m²) | speed (m/s, subject's) | cycles kept | fell |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for sid, s in subj.items():
+        for ctrl in ("policy", "pd"):
+            m = s.get(ctrl)
+            if m is None:
+                continue
+            r = m.get("rmse_rad") or {}
+            d = m.get("rmse_deg") or {}
+            mx = m.get("max_error_rad") or {}
+            tr = (m.get("torque_rate_rms") or {}).get("all")
+            spd = m.get("speed_mps")
+            ref_spd = (s.get("reference") or {}).get("speed_mps")
+            fell = "yes at %.2f s" % m["fall_time_s"] if m.get("fell") else "no"
+            L.append(
+                f"| {sid} | {'yes' if s.get('trained_on') else '**no**'} | {ctrl} | {_ms(r.get('hip'), 4)} | {_ms(r.get('knee'), 4)} | "
+                f"{_ms(d.get('hip'), 2)} | {_ms(d.get('knee'), 2)} | {_f(max(mx.values()) if mx else None)} | {_f(tr, 1)} | "
+                f"{_f(m.get('effort_nm2'), 0)} | {_f(spd, 2)} ({_f(ref_spd, 2)}) | {(m.get('cycles') or {}).get('kept', 0)} | {fell} |"
+            )
+        c = s.get("comparison") or {}
+        if c:
+            rr = c.get("rmse_reduction_pct") or {}
+            L.append(
+                f"| {sid} | | reduction vs PD | {_pct(rr.get('hip'))} | {_pct(rr.get('knee'))} | | | | "
+                f"{_pct((c.get('torque_rate_reduction_pct') or {}).get('all'))} | {_pct(c.get('effort_reduction_pct'))} | | | |"
+            )
+    L.append("")
+    L.append("Reduction = 100 · (1 − policy / PD): positive means the policy's value is lower.")
+    L.append("")
+    # ---- per-leg, torque ranges, settling
+    L.append("## Per leg, torques and settling")
+    L.append("")
+    L.append("| subject | controller | hip_r | hip_l | knee_r | knee_l | hip torque (N·m) | knee torque (N·m) | in method's range (hip / knee) | settle < 0.1 rad (s) hip / knee |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    for sid, s in subj.items():
+        for ctrl in ("policy", "pd"):
+            m = s.get(ctrl)
+            if m is None:
+                continue
+            r = m.get("rmse_rad") or {}
+            tq = m.get("torque_range_nm") or {}
+            w = m.get("torque_within_method_range") or {}
+            st = m.get("time_to_below_threshold_s") or {}
+            L.append(
+                f"| {sid} | {ctrl} | {_ms(r.get('hip_r'), 4)} | {_ms(r.get('hip_l'), 4)} | {_ms(r.get('knee_r'), 4)} | {_ms(r.get('knee_l'), 4)} | "
+                f"{_rng(tq.get('hip'))} | {_rng(tq.get('knee'))} | "
+                f"{_f(100 * w['hip'], 0) if 'hip' in w else '–'} % / {_f(100 * w['knee'], 0) if 'knee' in w else '–'} % | "
+                f"{_f(st.get('hip'), 2)} / {_f(st.get('knee'), 2)} |"
+            )
+    L.append("")
+    L.append("Settling time: from the start of the rollout until the absolute error stays below the threshold for the rest of the record (– = never).")
+    L.append("")
+    # ---- robustness
+    if rob.get("subjects"):
+        L.append("## Robustness to link-mass error (RMSE change against scale 1.0)")
+        L.append("")
+        scales = [s for s in rob["mass_scales"] if float(s) != 1.0]
+        L.append("| subject | controller | joint | " + " | ".join(f"×{float(s):g}" for s in scales) + " |")
+        L.append("|---|---|---|" + "---|" * len(scales))
+        for sid, by_ctrl in rob["subjects"].items():
+            for ctrl, by_scale in by_ctrl.items():
+                for j in ("hip", "knee"):
+                    cells = []
+                    for s in scales:
+                        e = by_scale.get(str(float(s))) or {}
+                        cell = _pct((e.get("change_pct") or {}).get(j))
+                        if e.get("fell"):
+                            cell += " (fell)"
+                        cells.append(cell)
+                    L.append(f"| {sid} | {ctrl} | {j} | " + " | ".join(cells) + " |")
+        L.append("")
+        L.append(f"The method reports less than +{METHOD['mass_robustness_max_increase_pct']['hip']:g} % (hip) and "
+                 f"+{METHOD['mass_robustness_max_increase_pct']['knee']:g} % (knee) at ±5 % link mass.")
+        L.append("")
+    # ---- figures
+    figs = results.get("figures") or {}
+    if figs:
+        L.append("## Figures")
+        L.append("")
+        for name, p in figs.get("overall", {}).items():
+            if p:
+                L.append(f"### {name.replace('_', ' ')}")
+                L.append(f"![{name}]({_rel(p, out_dir)})")
+                L.append("")
+        for sid, by_name in figs.get("subjects", {}).items():
+            L.append(f"### subject {sid}")
+            for name, p in by_name.items():
+                if p:
+                    L.append(f"![{sid} {name}]({_rel(p, out_dir)})")
+            L.append("")
+    vid = results.get("video") or {}
+    if vid:
+        L.append("## Video")
+        L.append("")
+        if vid.get("path"):
+            L.append(f"[{pathlib.Path(vid['path']).name}]({_rel(vid['path'], out_dir)}) ({vid.get('message', '')})")
+        else:
+            L.append(vid.get("message", "no video"))
+        L.append("")
+    L.append("## Protocol")
+    L.append("")
+    for k, v in P.items():
+        L.append(f"- `{k}`: {v}")
+    L.append("")
+    return "\n".join(L)
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe: inf/NaN -> None, tuples -> lists, paths -> str."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, pathlib.Path):
+        return str(x)
+    if hasattr(x, "item") and callable(x.item) and getattr(x, "ndim", 1) == 0:
+        return _clean(x.item())
+    return x
+
+
+def write_report(results: Mapping[str, Any], out_dir: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
+    """Write ``out_dir/metrics.json`` and ``out_dir/report.md``; returns both paths."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    doc = {"format": FORMAT, **_clean(dict(results))}
+    jp = out_dir / "metrics.json"
+    jp.write_text(json.dumps(doc, indent=1, allow_nan=False))
+    mp = out_dir / "report.md"
+    mp.write_text(markdown(doc, out_dir))
+    return mp, jp
+
+
+def check_schema(doc: Mapping[str, Any]) -> list[str]:
+    """Problems with a metrics.json document against the contract (empty list = fine)."""
+    problems = []
+    if doc.get("format") != FORMAT:
+        problems.append(f"format must be {FORMAT!r}")
+    subjects = doc.get("subjects")
+    if not isinstance(subjects, dict) or not subjects:
+        return problems + ["subjects: missing or empty"]
+    for sid, s in subjects.items():
+        for ctrl in ("policy", "pd"):
+            m = s.get(ctrl)
+            if not isinstance(m, dict):
+                problems.append(f"subjects.{sid}.{ctrl}: missing")
+                continue
+            for key in ("falls", "torque_range_nm", "torque_rate_rms", "rmse_rad"):
+                if key not in m:
+                    problems.append(f"subjects.{sid}.{ctrl}.{key}: missing")
+            r = m.get("rmse_rad")
+            if m.get("cycles", {}).get("kept", 0) > 0:
+                for j in JOINT_KEYS:
+                    v = (r or {}).get(j)
+                    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)):
+                        problems.append(f"subjects.{sid}.{ctrl}.rmse_rad.{j}: expected [mean, sd], got {v!r}")
+    return problems

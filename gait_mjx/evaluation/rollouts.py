@@ -1,0 +1,247 @@
+"""Deterministic rollouts of a policy and of plain PD on the MJX walker, batched in one vmap.
+
+One compiled program runs every walker slot at once: subjects x link-mass scales (the env's own
+batching, ``env.randomization_fn``) x controllers (``policy``, ``pd``) [x PD gain sets]. Slot ``i`` is
+combination ``i % n`` of the env (subject-major over subjects x mass scales), controller
+``(i // n) % C`` and gain set ``i // (n C)``.
+
+* ``pd`` is the policy's env with the residual off: its action is multiplied by 0, and the env's torque
+  is ``clip(PD + residual_scale * clip(a, -1, 1))``, so a zero action *is* ``residual_scale = 0``
+  (same gains, same limits; tested in tests/evaluation).
+* No exploration noise, no auto-reset, no episode truncation: a walker that falls (``state.done``) is
+  frozen at its fallen state and flagged in ``done`` from then on; metrics use the record up to the fall.
+* The reset is deterministic by default (``deterministic_reset``): phase 0 (right foot strike), no
+  noise on angles and rates.
+* PD gains (sweeps) are vmapped by binding the env's gain arrays per slot while tracing (as brax's
+  DomainRandomizationVmapWrapper binds ``sys``); envs without such arrays fall back to one env per gain set.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from gait_mjx.evaluation.metrics import CycleConfig
+
+CONTROLLERS = ("policy", "pd")
+
+
+class RolloutError(ValueError):
+    """A rollout that cannot be set up (bad mass scale, policy/env size mismatch); says what to change."""
+
+
+def check_mass_scales(scales: Sequence[float]) -> tuple[float, ...]:
+    out = []
+    for k in scales:
+        try:
+            v = float(k)
+        except (TypeError, ValueError):
+            raise RolloutError(f"mass scale {k!r} is not a number") from None
+        if not math.isfinite(v) or v <= 0:
+            raise RolloutError(f"mass scale {k!r} must be > 0 (a factor on every link mass; 1.0 = nominal, e.g. 0.95 1.05)")
+        out.append(v)
+    if not out:
+        raise RolloutError("no mass scales given")
+    return tuple(sorted(set(out)))
+
+
+def eval_env_config(env_config, deterministic_reset: bool = True):
+    """The env config for evaluation: the training one, with a deterministic reset (phase 0, no noise)."""
+    if not deterministic_reset:
+        return env_config
+    reset = dataclasses.replace(env_config.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0)
+    return dataclasses.replace(env_config, reset=reset)
+
+
+def pd_env_config(env_config):
+    """The same env with the residual off (residual_scale_nm = 0): plain PD, same gains and limits."""
+    return dataclasses.replace(env_config, control=dataclasses.replace(env_config.control, residual_scale_nm=0.0))
+
+
+def rollout_steps(stride_times_s: Sequence[float], dt: float, cycles: CycleConfig = CycleConfig(), margin_cycles: float = 2.0) -> int:
+    """Control steps enough for ``cycles.cycles_needed`` full cycles of the slowest subject, plus margin
+    (the first strike comes up to one stride after the start; a slower simulated gait needs slack)."""
+    t = (cycles.cycles_needed + margin_cycles) * max(float(s) for s in stride_times_s)
+    return int(math.ceil(t / dt))
+
+
+@dataclasses.dataclass
+class Rollout:
+    """Recorded signals of every slot: ``signals[name]`` is [N, T, ...] (NumPy)."""
+
+    dt: float
+    slots: list[dict[str, Any]]  # per slot: subject_id, subject_index, mass_scale, controller, gains, combination
+    signals: dict[str, np.ndarray]
+    env: Any = None  # the WalkerEnv the slots ran on (for its mj_models)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.signals["q"].shape[1])
+
+    def walker(self, i: int) -> dict[str, np.ndarray]:
+        return {k: v[i] for k, v in self.signals.items()}
+
+    def index(self, subject_id: str, mass_scale: float = 1.0, controller: str = "policy", gains: int = 0) -> int:
+        for i, s in enumerate(self.slots):
+            if s["subject_id"] == subject_id and abs(s["mass_scale"] - mass_scale) < 1e-9 and s["controller"] == controller and s["gains_index"] == gains:
+                return i
+        raise KeyError(f"no slot for subject {subject_id!r}, mass scale {mass_scale}, controller {controller!r}, gains {gains}")
+
+    def mj_model(self, i: int):
+        """The MuJoCo C model (mujoco.MjModel) of slot ``i``'s walker (for the video)."""
+        return self.env.mj_models[self.slots[i]["combination"]]
+
+
+@contextlib.contextmanager
+def _bound(env, **attrs):
+    old = {k: getattr(env, k) for k in attrs}
+    try:
+        for k, v in attrs.items():
+            setattr(env, k, v)
+        yield env
+    finally:
+        for k, v in old.items():
+            setattr(env, k, v)
+
+
+def supports_gain_vmap(env) -> bool:
+    return all(hasattr(env, a) for a in ("_kp", "_kd"))
+
+
+def run_rollouts(
+    env,
+    act_fn: Callable | None,
+    n_steps: int,
+    controllers: Sequence[str] = CONTROLLERS,
+    gains: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+    seeds: Sequence[int] = (0,),
+    record_qpos: bool = True,
+) -> Rollout:
+    """Run every env combination under each controller (and gain set, and seed) for ``n_steps`` steps.
+
+    ``act_fn(obs [B, obs_size]) -> action [B, act_size]`` (jit-able; None = zero action everywhere).
+    ``gains``: list of (kp [n_act], kd [n_act]) arrays; None = the env's own.
+    ``seeds``: reset keys (only matter with a noisy reset).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from gait_mjx.envs.walker_env import walker_signals
+
+    controllers = tuple(controllers)
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise RolloutError(f"unknown controller {c!r}; expected one of {CONTROLLERS}")
+    if "policy" in controllers and act_fn is None:
+        raise RolloutError("controller 'policy' needs an act_fn")
+    if gains is not None and not supports_gain_vmap(env):
+        raise RolloutError("this env does not expose its PD gains for vmapping; run one env per gain set")
+    n = env.n_combinations
+    C = len(controllers)
+    G = 1 if gains is None else len(gains)
+    S = len(seeds)
+    N = n * C * G * S
+    slot = np.arange(N)
+    comb = slot % n
+    ctrl = (slot // n) % C
+    gidx = (slot // (n * C)) % G
+    sidx = slot // (n * C * G)
+    fn = env.randomization_fn(N)
+    if fn is None:
+        sys_v, in_axes = env.sys, None
+    else:
+        sys_v, in_axes = fn(env.sys)
+    mask = jnp.asarray([1.0 if controllers[c] == "policy" else 0.0 for c in ctrl], jnp.float32)[:, None]
+    keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(int(seeds[s])), int(k)) for s, k in zip(sidx, comb)])
+    if gains is None:
+        kp = kd = None
+    else:
+        kp = jnp.asarray(np.stack([np.asarray(gains[g][0], np.float32) for g in gidx]))
+        kd = jnp.asarray(np.stack([np.asarray(gains[g][1], np.float32) for g in gidx]))
+        if kp.shape[1] != env.action_size:
+            raise RolloutError(f"gain sets have {kp.shape[1]} entries, the env actuates {env.action_size} joints")
+    act_size = env.action_size
+
+    def policy_actions(obs):
+        if act_fn is None:
+            return jnp.zeros((obs.shape[0], act_size), jnp.float32)
+        return jnp.asarray(act_fn(obs), jnp.float32).reshape(obs.shape[0], act_size)
+
+    def bind(sys, kp_i, kd_i):
+        extra = {} if kp_i is None else {"_kp": kp_i, "_kd": kd_i}
+        return _bound(env, sys=sys, **extra)
+
+    def reset1(sys, kp_i, kd_i, key):
+        with bind(sys, kp_i, kd_i):
+            return env.reset(key)
+
+    def step1(sys, kp_i, kd_i, s, a):
+        with bind(sys, kp_i, kd_i):
+            return env.step(s, a)
+
+    g_axes = None if kp is None else 0
+
+    def program(sys_v, kp, kd, mask, keys):
+        state = jax.vmap(reset1, in_axes=(in_axes, g_axes, g_axes, 0))(sys_v, kp, kd, keys)
+
+        def body(carry, _):
+            st, fallen = carry
+            a = policy_actions(st.obs) * mask
+            ns = jax.vmap(step1, in_axes=(in_axes, g_axes, g_axes, 0, 0))(sys_v, kp, kd, st, a)
+
+            def keep(new, old):
+                f = fallen.reshape((-1,) + (1,) * (new.ndim - 1))
+                return jnp.where(f, old, new)
+
+            ns = jax.tree.map(keep, ns, st)
+            fallen = fallen | (ns.done > 0.5)
+            sig = jax.vmap(lambda s: walker_signals(env, s))(ns)
+            sig["done"] = fallen
+            sig["reward"] = ns.reward
+            if record_qpos:
+                sig["qpos"] = ns.pipeline_state.qpos
+            return (ns, fallen), sig
+
+        fallen0 = jnp.zeros((N,), bool) | (state.done > 0.5)
+        _, sigs = jax.lax.scan(body, (state, fallen0), None, length=int(n_steps))
+        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), sigs)
+
+    out = jax.jit(program)(sys_v, kp, kd, mask, keys)
+    signals = {k: np.asarray(v) for k, v in out.items()}
+    slots = []
+    for i in range(N):
+        si, k = env.combinations[int(comb[i])]
+        slots.append({
+            "subject_id": env.subjects[si].subject_id,
+            "subject_index": int(si),
+            "mass_scale": float(k),
+            "controller": controllers[int(ctrl[i])],
+            "gains_index": int(gidx[i]),
+            "seed": int(seeds[int(sidx[i])]),
+            "combination": int(comb[i]),
+        })
+    return Rollout(dt=float(env.dt), slots=slots, signals=signals, env=env)
+
+
+# ----------------------------------------------------------------------------------------------
+# simple policies (tests, and evaluating before a trained run exists)
+
+
+def zero_policy(action_size: int) -> Callable:
+    """Always 0: the env's torque is then exactly its PD (residual off)."""
+    import jax.numpy as jnp
+
+    return lambda obs: jnp.zeros((obs.shape[0], action_size), jnp.float32)
+
+
+def random_policy(observation_size: int, action_size: int, seed: int = 0, scale: float = 1.0) -> Callable:
+    """A fixed random linear-tanh policy (deterministic given ``seed``): tanh(scale * obs W)."""
+    import jax
+    import jax.numpy as jnp
+
+    w = jax.random.normal(jax.random.PRNGKey(seed), (observation_size, action_size)) / math.sqrt(observation_size)
+    return lambda obs: jnp.tanh(scale * obs @ w)
