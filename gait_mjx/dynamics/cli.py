@@ -69,7 +69,11 @@ def _run(args) -> int:
         raise ValueError(f"--friction must be >= 0 N*m*s/rad, got {fv}")
     if not (0 < args.cycles <= 100):
         raise ValueError(f"--cycles must be in (0, 100], got {args.cycles}")
-    res = run_report(subject, args.out, kp=kp, kd=kd, friction_nms=fv, cycles=args.cycles, reference_label=f"{path} subject {subject.subject_id}", side=args.side)
+    try:
+        label = str(path.resolve().relative_to(pathlib.Path.cwd().resolve()))
+    except ValueError:
+        label = str(path)
+    res = run_report(subject, args.out, kp=kp, kd=kd, friction_nms=fv, cycles=args.cycles, reference_label=f"{label} subject {subject.subject_id}", side=args.side)
     print((pathlib.Path(args.out) / "dynamics.md").read_text())
     print(f"wrote {args.out}/{{lyapunov,tracking,id_torques}}.png, dynamics.md, dynamics.json in {res['elapsed_s']:.1f} s")
     return 0

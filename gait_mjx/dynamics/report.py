@@ -85,7 +85,7 @@ def _fig_lyapunov(regs, regs_pd, path):
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -115,7 +115,7 @@ def _fig_tracking(tracks, stride, path):
         a.grid(alpha=0.3)
         a.legend(fontsize=7, ncol=3, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -138,7 +138,7 @@ def _fig_torques(idyn, subject_id, path):
         ax[j].grid(alpha=0.3)
         ax[j].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -249,7 +249,11 @@ def markdown(result: dict, rows) -> str:
                f"{t['quasi_static_bound_rad'][0]:.3f}, {t['quasi_static_bound_rad'][1]:.3f} | {t['peak_abs_torque_nm'][0]:.1f}, {t['peak_abs_torque_nm'][1]:.1f} |\n")
     md += "\n## Inverse dynamics of the reference (hip fixed in space: a swinging leg, not a stance leg)\n\n"
     md += _md_table(rows)
-    md += ("\nTorques in the direction of q (hip flexion +, knee flexion +). The method's ranges (hip 0..50, knee -10..60 N*m) "
-           "are of a leg that carries the body in stance (ground reaction force); a hip-fixed swinging leg only needs the "
-           "torques above, so they are not comparable one to one.\n")
+    md += ("\nTorques in the direction of q (hip flexion +, knee flexion +), Winter (2009) segments, foot lumped into the shank. "
+           "These are the torques of a leg swinging in the air with its hip fixed in space, over the whole cycle: the stance-phase "
+           "motion is done without ground contact, so no body weight is carried; the hip's large negative torque at 90-100 % is the "
+           "deceleration of the swinging thigh and of the extending knee (terminal swing), and at 0-5 % the motor goes on "
+           "stopping a leg that, in walking, the floor would stop. The method's ranges "
+           "(hip 0..50, knee -10..60 N*m) are for its robot walking, probably with the stance leg loaded; the article does not say. "
+           "The two sets are not comparable one to one.\n")
     return md
