@@ -29,7 +29,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from gait_mjx.data.cycles import N_POINTS, Cycle, cut_cycles, periodise, require_cycles, shift_periodic
-from gait_mjx.data.events import EventConfig, detect_events
+from gait_mjx.data.events import EventConfig, detect_events, event_kinematics
 from gait_mjx.data.filtering import FilterConfig
 from gait_mjx.data.fourier import design_matrix, fit_fourier
 from gait_mjx.data.io import SUPPORTED, read_trial
@@ -132,7 +132,10 @@ def process_trial(path: str | pathlib.Path, mm: MarkerMap, cfg: BuildConfig = Bu
     path = pathlib.Path(path)
     ms = ms if ms is not None else read_trial(path)
     kin = sagittal_kinematics(ms, mm, cfg.filt, offsets)
-    events = detect_events(ms, kin, cfg.events)
+    kin_ev = None
+    if cfg.events.source in ("kinematic", "auto") and not (cfg.events.source == "auto" and ms.events):
+        kin_ev = event_kinematics(ms, mm, cfg.events, cfg.filt)
+    events = detect_events(ms, kin, cfg.events, kin_ev)
     cycles = cut_cycles(kin, events)
     require_cycles(cycles, str(path))
     return TrialResult(str(path), ms, kin, events, cycles, condition_of(path, cfg))

@@ -54,6 +54,7 @@ class Kinematics:
     up: dict[str, np.ndarray]  # role -> vertical coordinate [T] (m)
     forward_axis: np.ndarray  # unit vector in the lab frame
     up_axis: np.ndarray
+    mid_foot: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # "r"/"l" -> [T, 3] heel-toe midpoint, lab frame
 
     @property
     def n_frames(self) -> int:
@@ -113,7 +114,8 @@ def sagittal_kinematics(ms: MarkerSet, mm: MarkerMap, filt: FilterConfig | None 
     a["eq2_q2"] = np.arctan2(F["hip_mid"] - F["ankle_l"], U["hip_mid"] - U["ankle_l"])
     a["eq3_q3"] = trunk
     h = {"hip_z": U["hip_mid"], "ankle_r_z": U["ankle_r"], "ankle_l_z": U["ankle_l"]}
-    return Kinematics(ms.source, ms.rate_hz, a, h, F, U, fwd_ax, up)
+    mid = {s: 0.5 * (P[f"heel_{s}"] + P[f"toe_{s}"]) for s in ("r", "l")}
+    return Kinematics(ms.source, ms.rate_hz, a, h, F, U, fwd_ax, up, mid)
 
 
 def static_offsets(ms: MarkerSet, mm: MarkerMap) -> dict[str, float]:
