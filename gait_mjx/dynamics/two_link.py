@@ -92,9 +92,11 @@ class TwoLinkParams:
     """Inertial and friction parameters of the two-link leg (SI units; see the module docstring).
 
     Every field is a scalar (or an array of broadcast-compatible shape, e.g. a leading axis of mass
-    scales). Concrete values are validated on construction: masses and lengths must be > 0, CoM
-    distances, inertias, friction and gravity >= 0, all finite; a bad value raises ``ValueError``
-    naming the field. (Traced values inside jit/vmap are not checked.)
+    scales). Built from Python/NumPy float scalars (the usual way, and what ``leg_params`` does) it is
+    validated on construction: masses and lengths must be > 0, CoM distances, inertias, friction and
+    gravity >= 0, all finite; a bad value raises ``ValueError`` naming the field. Fields that are JAX or
+    NumPy arrays are not checked automatically, because JAX rebuilds the pytree with arbitrary leaves
+    (tracers, gradients, ``zeros_like``, ``in_axes``); call ``validate()`` for those.
     """
 
     m1: Any  # thigh mass, kg
@@ -110,7 +112,14 @@ class TwoLinkParams:
     g: Any = 9.81  # gravity, m/s^2
 
     def __post_init__(self):
-        self.validate()
+        # JAX rebuilds this pytree with arbitrary leaves (tracers, cotangents, zeros_like, in_axes ints):
+        # validate automatically only a construction from Python/NumPy float scalars, as users write it.
+        leaves = [getattr(self, k) for k in _FIELDS]
+        scalar = (int, float, np.integer, np.floating)
+        if all(isinstance(v, scalar) and not isinstance(v, (bool, np.bool_)) for v in leaves) and any(
+            isinstance(v, (float, np.floating)) for v in leaves
+        ):
+            self.validate()
 
     def validate(self, where: str = "TwoLinkParams") -> "TwoLinkParams":
         """Check concrete fields (no-op for traced ones); return self."""

@@ -133,3 +133,18 @@ def test_jit_vmap_and_float32(p):
     np.testing.assert_allclose(g[2] / g[1], 1.05, rtol=1e-5)
     batch = tl.inverse_dynamics(p, jnp.zeros((5, 3, 2)), jnp.ones((5, 3, 2)), jnp.zeros(2))
     assert batch.shape == (5, 3, 2)
+
+
+def test_pytree_rebuilds_are_not_validated(p):
+    """JAX rebuilds params with zeros, ints or negative cotangents: no spurious ValueError there."""
+    axes = jax.tree.map(lambda _: 0, p)  # an in_axes spec
+    zeros = jax.tree.map(jnp.zeros_like, p)
+    assert float(zeros.m1) == 0.0 and axes.m1 == 0
+    grad = jax.grad(lambda pp: tl.gravity(pp, jnp.array([1.0, 0.3]))[1])(p.astype(jnp.float64))
+    assert float(grad.m2) < 0  # d G_knee / d m2 is negative here
+    batched = jax.vmap(lambda pp: tl.gravity(pp, jnp.zeros(2) + 0.2), in_axes=(axes.replace(g=None),))(
+        jax.tree.map(lambda x: jnp.stack([x, x]), p.replace(g=9.81)).replace(g=9.81)
+    )
+    assert batched.shape == (2, 2)
+    with pytest.raises(ValueError, match="m1"):
+        zeros.validate()
