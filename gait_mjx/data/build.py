@@ -133,11 +133,11 @@ def process_trial(path: str | pathlib.Path, mm: MarkerMap, cfg: BuildConfig = Bu
     ms = ms if ms is not None else read_trial(path)
     kin = sagittal_kinematics(ms, mm, cfg.filt, offsets)
     kin_ev = None
-    if cfg.events.source in ("kinematic", "auto") and not (cfg.events.source == "auto" and ms.events):
+    if cfg.events.source in ("kinematic", "detected") or (cfg.events.source == "auto" and not ms.events):
         kin_ev = event_kinematics(ms, mm, cfg.events, cfg.filt)
     events = detect_events(ms, kin, cfg.events, kin_ev)
     cycles = cut_cycles(kin, events)
-    require_cycles(cycles, str(path))
+    require_cycles(cycles, str(path), events)
     return TrialResult(str(path), ms, kin, events, cycles, condition_of(path, cfg))
 
 

@@ -12,8 +12,9 @@ def _add_processing_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cutoff", type=float, default=6.0, help="low-pass cutoff in Hz (zero-lag Butterworth; default 6)")
     p.add_argument("--order", type=int, default=4, help="Butterworth order (run forward and backward; default 4)")
     p.add_argument("--max-gap", type=int, default=10, help="longest marker gap filled, in frames (default 10)")
-    p.add_argument("--events", default="auto", choices=("auto", "labelled", "force_plate", "kinematic"),
-                   help="gait-event source (auto: labelled if present, else force plates + kinematics)")
+    p.add_argument("--events", default="auto", choices=("auto", "labelled", "force_plate", "kinematic", "detected"),
+                   help="gait-event source (detected: force plates where a foot is on one, kinematics elsewhere; "
+                        "auto: labelled if the file has events, else detected)")
     p.add_argument("--no-static", action="store_true", help="do not zero hip/ankle/trunk on the static trial")
 
 

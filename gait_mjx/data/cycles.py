@@ -78,13 +78,18 @@ def cut_cycles(kin: Kinematics, events: list[GaitEvent], sides=("right", "left")
     return out
 
 
-def require_cycles(cycles: list[Cycle], source: str, sides=("right", "left")) -> None:
-    for s in sides:
-        if not any(c.side == s for c in cycles):
-            raise CycleError(
-                f"{source}: no full {s} gait cycle (need two {s} foot strikes {MIN_STRIDE_S}-{MAX_STRIDE_S} s apart "
-                "inside the recording); record a longer trial or check the events"
-            )
+def require_cycles(cycles: list[Cycle], source: str, events: list[GaitEvent] | None = None) -> None:
+    """CycleError unless the trial holds at least one full cycle (of either leg)."""
+    if not cycles:
+        found = ""
+        if events is not None:
+            st = {s: [round(float(e.time_s), 2) for e in events if e.kind == "strike" and e.side == s] for s in ("right", "left")}
+            srcs = sorted({e.source for e in events}) or ["none"]
+            found = f"; foot strikes found ({'/'.join(srcs)} events): right {st['right']} s, left {st['left']} s"
+        raise CycleError(
+            f"{source}: no full gait cycle (need two foot strikes of one leg {MIN_STRIDE_S}-{MAX_STRIDE_S} s apart "
+            f"inside the recording){found}; record a longer trial or choose another event source (--events)"
+        )
 
 
 def shift_periodic(curve: np.ndarray, delta: float) -> np.ndarray:

@@ -33,11 +33,11 @@ from gait_mjx.data.markers import GaitEvent, MarkerSet
 
 @dataclasses.dataclass(frozen=True)
 class EventConfig:
-    source: str = "auto"  # auto | labelled | force_plate | kinematic
+    source: str = "auto"  # auto | labelled | force_plate | kinematic | detected
     fz_threshold_n: float = 20.0
     min_contact_s: float = 0.1
     cutoff_hz: float = 15.0  # low-pass of the markers used for kinematic events
-    fva_prominence_mps: float = 0.3
+    fva_prominence_mps: float = 0.15
     strike_heel_height_m: float = 0.08  # a strike candidate needs the heel within this of its lowest level
     # systematic offsets of the two kinematic methods, measured on the 24 shared trials against their
     # labelled events (kinematic - labelled before the shift: strike +1.7 +- 1.0 frames, off -1.1 +- 1.1
@@ -163,8 +163,8 @@ def event_kinematics(ms: MarkerSet, mm, cfg: EventConfig = EventConfig(), base: 
 
 
 def detect_events(ms: MarkerSet, kin: Kinematics, cfg: EventConfig = EventConfig(), kin_events: Kinematics | None = None) -> list[GaitEvent]:
-    """Events by ``cfg.source``; 'auto' = labelled if the file has any, else force-plate events where a foot
-    lands on a plate completed by kinematic events elsewhere. ``kin_events``: kinematics for the
+    """Events by ``cfg.source``; 'detected' = force-plate events where a foot lands on a plate completed by
+    kinematic events elsewhere; 'auto' = labelled if the file has any, else 'detected'. ``kin_events``: kinematics for the
     kinematic detector (``event_kinematics``); ``kin`` is used when not given."""
     ke_kin = kin_events if kin_events is not None else kin
     src = cfg.source
@@ -174,10 +174,10 @@ def detect_events(ms: MarkerSet, kin: Kinematics, cfg: EventConfig = EventConfig
         return force_plate_events(ms, kin, cfg)
     if src == "kinematic":
         return kinematic_events(ke_kin, cfg)
-    if src != "auto":
-        raise ValueError(f"event source {src!r}: expected auto, labelled, force_plate or kinematic")
+    if src not in ("auto", "detected"):
+        raise ValueError(f"event source {src!r}: expected auto, labelled, force_plate, kinematic or detected")
     lab = labelled_events(ms)
-    if lab:
+    if lab and src == "auto":
         return lab
     fp = force_plate_events(ms, kin, cfg)
     kinev = kinematic_events(ke_kin, cfg)

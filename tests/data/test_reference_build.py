@@ -119,7 +119,7 @@ def test_trial_without_full_cycle(source, marker_map, tmp_path):
 
     ms = read_trial(source / "2014001" / "2014001_C4_05.c3d")
     short = dataclasses.replace(ms, positions=ms.positions[:80], events=[e for e in ms.events if e.time_s < 0.8])
-    with pytest.raises(CycleError, match=r"2014001_C4_05\.c3d: no full right gait cycle"):
+    with pytest.raises(CycleError, match=r"2014001_C4_05\.c3d: no full gait cycle \(need two foot strikes"):
         build.process_trial(source / "2014001" / "2014001_C4_05.c3d", marker_map, ms=short)
 
 
