@@ -19,6 +19,7 @@ from gait_mjx.envs.anthropometry import body_segments
 
 # initial states of the regulation runs (q0 [rad], dq0 [rad/s]) towards q_d
 REGULATION_TARGET = (0.2, 0.3)
+MASS_SCALES = (0.95, 1.05)  # plant link masses and inertias x scale, controller nominal
 REGULATION_STARTS = (((0.8, 1.2), (0.0, 0.0)), ((-0.6, 0.1), (2.0, -3.0)), ((1.5, 0.0), (-4.0, 5.0)), ((0.2, 1.8), (0.0, 0.0)))
 
 
@@ -201,6 +202,15 @@ def run_report(
         for mode, sim in tracks.items()
     }
     _fig_tracking(tracks, ref.stride_time_s, out / "tracking.png")
+    # link-mass error (the method's +-5 % study): the plant's masses and inertias scaled, the controller's nominal
+    mass_error = {}
+    for scale in MASS_SCALES:
+        plant = p.replace_scaled(scale)
+        mass_error[f"{scale:g}"] = {
+            mode: st.tracking_summary(st.simulate_tracking(plant, ref, kp, kd, mode=mode, cycles=cycles, controller_params=p),
+                                      ref.stride_time_s, skip_cycles=1.0)
+            for mode in st.MODES
+        }
 
     idyn = st.reference_inverse_dynamics(p, ref)
     rows = st.torque_table(idyn)
@@ -214,6 +224,7 @@ def run_report(
         "mujoco_checks": checks,
         "lyapunov_regulation": lyap,
         "tracking": tracking,
+        "tracking_mass_error": mass_error,
         "tracking_setup": {"cycles": cycles, "dt_s": 0.001, "integrator": "RK4", "stats_skip_cycles": 1.0,
                            "start": "on the reference at phase 0", "control": "every physics step"},
         "inverse_dynamics_table": rows,
@@ -247,6 +258,13 @@ def markdown(result: dict, rows) -> str:
     for mode, t in result["tracking"].items():
         md += (f"| {mode} | {t['rmse_rad'][0]:.4f} | {t['rmse_rad'][1]:.4f} | {t['max_abs_error_rad'][0]:.4f} | {t['max_abs_error_rad'][1]:.4f} | "
                f"{t['quasi_static_bound_rad'][0]:.3f}, {t['quasi_static_bound_rad'][1]:.3f} | {t['peak_abs_torque_nm'][0]:.1f}, {t['peak_abs_torque_nm'][1]:.1f} |\n")
+    md += "\nLink-mass error (plant masses and inertias x scale, controller nominal, same strides and statistics as above):\n\n"
+    md += "| plant mass scale | controller | RMSE hip (rad) | RMSE knee (rad) | change vs nominal hip, knee |\n|---|---|---|---|---|\n"
+    for scale, modes in result["tracking_mass_error"].items():
+        for mode, t in modes.items():
+            nom = result["tracking"][mode]["rmse_rad"]
+            ch = [100 * (a / b - 1) for a, b in zip(t["rmse_rad"], nom)]
+            md += f"| {scale} | {mode} | {t['rmse_rad'][0]:.4f} | {t['rmse_rad'][1]:.4f} | {ch[0]:+.0f} %, {ch[1]:+.0f} % |\n"
     md += "\n## Inverse dynamics of the reference (hip fixed in space: a swinging leg, not a stance leg)\n\n"
     md += _md_table(rows)
     md += ("\nTorques in the direction of q (hip flexion +, knee flexion +), Winter (2009) segments, foot lumped into the shank. "

@@ -194,9 +194,12 @@ def simulate_tracking(
     q0=None,
     dq0=None,
     friction: bool = True,
+    controller_params: tl.TwoLinkParams | None = None,
 ) -> dict[str, np.ndarray]:
     """Track ``ref`` for ``cycles`` strides with ``mode`` in MODES; starts on the reference at phase 0
-    unless ``q0``/``dq0`` are given. Returns t, q, dq, q_d, dq_d, e = q_d - q, tau."""
+    unless ``q0``/``dq0`` are given. The plant is ``p``; the controller's G / inverse dynamics use
+    ``controller_params`` (default ``p``; give other masses for a model-error study).
+    Returns t, q, dq, q_d, dq_d, e = q_d - q, tau."""
     if mode not in MODES:
         raise ValueError(f"mode {mode!r}, expected one of {MODES}")
     kp, kd = _gains(kp, kd)
@@ -205,9 +208,9 @@ def simulate_tracking(
     t_all = np.arange(n + 1) * dt
     qd, dqd, ddqd = ref.at_time(t_all)
     with jax.enable_x64(True):
-        p64 = p.astype(jnp.float64)
-        grav = jax.jit(lambda x: tl.gravity(p64, x))
-        ff = np.asarray(tl.inverse_dynamics(p64, qd, dqd, ddqd, include_friction=friction)) if mode == "pd_id" else None
+        pc = (p if controller_params is None else controller_params).astype(jnp.float64)
+        grav = jax.jit(lambda x: tl.gravity(pc, x))
+        ff = np.asarray(tl.inverse_dynamics(pc, qd, dqd, ddqd, include_friction=friction)) if mode == "pd_id" else None
         model, data = _make_model(p, dt, friction)
 
         def control(k, q, dq):

@@ -95,3 +95,14 @@ def test_bad_gains_refused(p):
         st.simulate_regulation(p, (0, 0), (0.1, 0.1), (0.0, 10.0), KD)
     with pytest.raises(ValueError, match="mode"):
         st.simulate_tracking(p, st.leg_reference(synthetic_reference()), KP, KD, mode="lqr")
+
+
+def test_mass_error_degrades_feedforward_but_stays_small(p):
+    """Plant masses +5 %, controller nominal: the inverse-dynamics feedforward no longer cancels exactly."""
+    ref = st.leg_reference(synthetic_reference(height_m=1.68, mass_kg=67.5))
+    exact = st.simulate_tracking(p, ref, KP, KD, mode="pd_id", cycles=2, dt=0.002)
+    off = st.simulate_tracking(p.replace_scaled(1.05), ref, KP, KD, mode="pd_id", cycles=2, dt=0.002, controller_params=p)
+    e_exact = st.tracking_summary(exact, ref.stride_time_s)["rmse_rad"]
+    e_off = st.tracking_summary(off, ref.stride_time_s)["rmse_rad"]
+    assert all(b > 2 * a for a, b in zip(e_exact, e_off))
+    assert max(e_off) < 0.02
