@@ -26,6 +26,7 @@ from gait_mjx.evaluation.rollouts import (
     RolloutError,
     check_mass_scales,
     eval_env_config,
+    policy_act_factory,
     rollout_steps,
     run_rollouts,
 )
@@ -88,14 +89,16 @@ def load_run(run_dir: str | pathlib.Path):
 
 def select_subjects(policy, reference: str | pathlib.Path | None, subject_ids: Sequence[str] | None, heldout: str | pathlib.Path | None):
     """The subjects to evaluate: from ``reference`` (a file) or the policy's own, optionally filtered by
-    ``subject_ids``; plus those of ``heldout`` (a file of subjects not trained on) when given. Returns
-    (subjects, trained_ids, source description)."""
+    ``subject_ids`` (ids may then also come from ``heldout``). With neither a reference nor ids, the
+    subjects of ``heldout`` (a file of subjects the policy did not train on; skipped for per-subject runs)
+    are added. Returns (subjects, trained_ids, source description)."""
     from gait_mjx.data.reference import load_references
 
     trained = [s.subject_id for s in policy.subjects]
     if reference is not None:
         subjects = load_references(reference, subject_ids)
         src = str(reference)
+        heldout = None  # an explicit reference file is the whole set
     else:
         subjects = list(policy.subjects)
         src = "the run's training subjects"
@@ -113,6 +116,8 @@ def select_subjects(policy, reference: str | pathlib.Path | None, subject_ids: S
                 )
             subjects = [by_id[i] for i in subject_ids]
             heldout = None
+    if heldout is not None and pathlib.Path(heldout).is_file() and getattr(policy, "per_subject", False):
+        heldout = None  # one actor per trained subject: none for held-out subjects
     if heldout is not None and pathlib.Path(heldout).is_file():
         have = {s.subject_id for s in subjects}
         add = [s for s in load_references(heldout) if s.subject_id not in have]
@@ -193,37 +198,80 @@ def evaluate(
         log(f"eval: {len(group)} subject(s) x {len(scales)} mass scale(s) x 2 controllers = "
             f"{2 * env.n_combinations} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
         t0 = time.time()
-        rollouts.append(run_rollouts(env, policy.act, steps, controllers=("policy", "pd")))
+        rollouts.append(run_rollouts(env, None, steps, controllers=("policy", "pd"), act_factory=policy_act_factory(policy)))
         log(f"eval: rollouts done in {time.time() - t0:.1f} s")
 
+    records: dict[tuple[str, float, str], Record] = {}
+    for r in rollouts:
+        for i, slot in enumerate(r.slots):
+            records[(slot["subject_id"], slot["mass_scale"], slot["controller"])] = Record(
+                r.walker(i), r.dt, model=r.env.mj_models[slot["combination"]]
+            )
+    results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
+    results["protocol"]["deterministic_reset"] = deterministic_reset
+    results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))}
+    by_id = {s.subject_id: s for s in subjects}
+    if out_dir is not None:
+        out_dir = pathlib.Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if figures:
+            results["figures"] = _figures(results, records, by_id, out_dir, run_dir, log)
+        if video > 0:
+            results["video"] = _videos(results, records, subjects[:video], out_dir, log)
+        results["elapsed_s"] = time.time() - t_start
+        from gait_mjx.evaluation.report import write_report
+
+        md, js = write_report(results, out_dir)
+        log(f"eval: wrote {md} and {js}")
+    results["elapsed_s"] = time.time() - t_start
+    return results
+
+
+@dataclasses.dataclass
+class Record:
+    """One walker's recorded signals (NumPy [T, ...]), its control period, its MuJoCo model, its metrics."""
+
+    signals: dict[str, np.ndarray]
+    dt: float
+    model: Any = None
+    metrics: dict[str, Any] | None = None
+
+
+def assemble(
+    records: dict[tuple[str, float, str], Record],
+    subjects: Sequence,
+    trained_ids: Sequence[str],
+    scales: Sequence[float],
+    cycles: M.CycleConfig = M.CycleConfig(),
+    run_dir=None,
+    reference_source: str = "",
+) -> dict[str, Any]:
+    """Metrics of every record -> the results dict (per subject, comparison, overall, robustness,
+    generalisation). ``records[(subject_id, mass_scale, controller)]``; every subject needs the nominal
+    scale 1.0 for both controllers."""
     by_id = {s.subject_id: s for s in subjects}
     trained_ids = set(trained_ids)
+    dt = next(iter(records.values())).dt
     results: dict[str, Any] = {
         "created_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "run_dir": None if run_dir is None else str(run_dir),
         "reference_source": reference_source,
         "protocol": {
-            "dt": rollouts[0].dt,
-            "duration_s": max(r.n_steps * r.dt for r in rollouts),
+            "dt": dt,
+            "duration_s": max(len(r.signals["q"]) * r.dt for r in records.values()),
             "transient_cycles": cycles.transient_cycles,
             "keep_cycles": cycles.keep_cycles,
             "error_threshold_rad": cycles.error_threshold_rad,
             "strike_debounce": {"min_off_s": cycles.min_off_s, "min_on_s": cycles.min_on_s, "min_interval_s": cycles.min_interval_s},
             "mass_scales": list(scales),
-            "deterministic_reset": deterministic_reset,
             "pd_baseline": "same env, same gains and torque limits, residual action zero (= control.residual_scale_nm 0)",
         },
-        "control": {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))},
         "method": _method_doc(),
         "subjects": {},
         "notes": [],
     }
-    records: dict[tuple[str, float, str], tuple[Rollout, int, dict]] = {}
-    for r in rollouts:
-        for i, slot in enumerate(r.slots):
-            s = by_id[slot["subject_id"]]
-            m = M.walker_metrics(r.walker(i), r.dt, cycles, subject_speed_mps=s.speed_mps)
-            records[(slot["subject_id"], slot["mass_scale"], slot["controller"])] = (r, i, m)
+    for (sid, _, _), rec in records.items():
+        rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps)
 
     # nominal: per subject
     for s in subjects:
@@ -233,7 +281,7 @@ def evaluate(
             "reference": {"speed_mps": s.speed_mps, "stride_time_s": s.stride_time_s, "height_m": s.height_m, "mass_kg": s.mass_kg},
         }
         for ctrl in ("policy", "pd"):
-            m = dict(records[(sid, NOMINAL, ctrl)][2])
+            m = dict(records[(sid, NOMINAL, ctrl)].metrics)
             m["falls"] = int(m["fell"])
             if m.get("rmse_rad") is None:
                 m["torque_range_nm"] = None
@@ -261,19 +309,6 @@ def evaluate(
         )
         results["generalisation"]["trained_overall"] = _overall({k: v for k, v in results["subjects"].items() if v["trained_on"]})
 
-    if out_dir is not None:
-        out_dir = pathlib.Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        if figures:
-            results["figures"] = _figures(results, records, by_id, out_dir, run_dir, log)
-        if video > 0:
-            results["video"] = _videos(results, records, subjects[:video], out_dir, log)
-        results["elapsed_s"] = time.time() - t_start
-        from gait_mjx.evaluation.report import write_report
-
-        md, js = write_report(results, out_dir)
-        log(f"eval: wrote {md} and {js}")
-    results["elapsed_s"] = time.time() - t_start
     return results
 
 
@@ -333,10 +368,10 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
         sid = s.subject_id
         out["subjects"][sid] = {}
         for ctrl in ("policy", "pd"):
-            nominal = records[(sid, NOMINAL, ctrl)][2]
+            nominal = records[(sid, NOMINAL, ctrl)].metrics
             row = {}
             for k in scales:
-                m = records[(sid, k, ctrl)][2]
+                m = records[(sid, k, ctrl)].metrics
                 e = {
                     "rmse_rad": {j: _rmse_pair(m, j) for j in ("hip", "knee")},
                     "fell": bool(m["fell"]),
@@ -366,8 +401,7 @@ def _figures(results, records, by_id, out_dir: pathlib.Path, run_dir, log) -> di
     for sid, entry in results["subjects"].items():
         recs = {}
         for ctrl in ("policy", "pd"):
-            r, i, _ = records[(sid, NOMINAL, ctrl)]
-            recs[ctrl] = r.walker(i)
+            recs[ctrl] = records[(sid, NOMINAL, ctrl)].signals
         kept = entry["policy"]["cycles"]["kept_ranges_s"] or entry["pd"]["cycles"]["kept_ranges_s"]
         dt = results["protocol"]["dt"]
         title = f"subject {sid}:"
@@ -397,12 +431,15 @@ def _videos(results, records, subjects, out_dir: pathlib.Path, log) -> dict[str,
 
     out: dict[str, Any] = {"files": []}
     for s in subjects:
-        r, i, m = records[(s.subject_id, NOMINAL, "policy")]
-        rec = r.walker(i)
+        r = records[(s.subject_id, NOMINAL, "policy")]
+        m, rec = r.metrics, r.signals
+        if "qpos" not in rec or r.model is None:
+            out["files"].append({"subject": s.subject_id, "path": None, "backend": None, "message": "video skipped: no qpos/model recorded"})
+            continue
         n = len(rec["qpos"])
         if m["fell"]:  # show the fall and a moment after
             n = min(n, int(m["fall_time_s"] / r.dt) + int(0.5 / r.dt))
-        res = render_video(r.mj_model(i), rec["qpos"][:n], r.dt, out_dir / "videos" / f"{s.subject_id}_policy.mp4")
+        res = render_video(r.model, rec["qpos"][:n], r.dt, out_dir / "videos" / f"{s.subject_id}_policy.mp4")
         log(f"eval: {res.message}")
         out["files"].append({"subject": s.subject_id, "path": None if res.path is None else str(res.path), "backend": res.backend, "message": res.message})
         if res.path is None:

@@ -312,6 +312,17 @@ def walker_metrics(
         out["stride_time_s"] = _ms(np.array([(b - a) * dt for a, b in kept]))
     else:
         out["rmse_rad"] = None
+    # the whole usable record (transient included; up to a fall): comparable even without stable cycles
+    rec: dict[str, Any] = {"duration_s": float(usable * dt)}
+    if usable > 1:
+        r_all = rmse(err[:usable], axis=0)
+        rec["rmse_rad"] = {j: float(r_all[i]) for i, j in enumerate(TRACKED)}
+        for g, legs in LEG_GROUPS.items():
+            rec["rmse_rad"][g] = float(np.mean([rec["rmse_rad"][l] for l in legs]))
+        names = ACTUATED[: tau.shape[1]]
+        rec["torque_range_nm"] = {n: [float(tau[:usable, i].min()), float(tau[:usable, i].max())] for i, n in enumerate(names)}
+        rec["torque_rate_rms"] = float(np.sqrt(np.mean(derivative_rms(tau[:usable], dt) ** 2)))
+    out["record"] = rec
     # settling: over the whole usable record (the transient included)
     ts = time_below(err[:usable], dt, cfg.error_threshold_rad) if usable > 0 else np.full(len(TRACKED), math.inf)
     settle = {j: _finite_or_none(ts[i]) for i, j in enumerate(TRACKED)}

@@ -120,12 +120,15 @@ def run_rollouts(
     gains: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
     seeds: Sequence[int] = (0,),
     record_qpos: bool = True,
+    act_factory: Callable[[list[str]], Callable] | None = None,
 ) -> Rollout:
     """Run every env combination under each controller (and gain set, and seed) for ``n_steps`` steps.
 
     ``act_fn(obs [B, obs_size]) -> action [B, act_size]`` (jit-able; None = zero action everywhere).
     ``gains``: list of (kp [n_act], kd [n_act]) arrays; None = the env's own.
     ``seeds``: reset keys (only matter with a noisy reset).
+    ``act_factory(slot_subject_ids) -> act_fn``: instead of ``act_fn``, for policies that act per subject
+    (one actor per subject); it gets the subject id of every slot.
     """
     import jax
     import jax.numpy as jnp
@@ -136,7 +139,7 @@ def run_rollouts(
     for c in controllers:
         if c not in CONTROLLERS:
             raise RolloutError(f"unknown controller {c!r}; expected one of {CONTROLLERS}")
-    if "policy" in controllers and act_fn is None:
+    if "policy" in controllers and act_fn is None and act_factory is None:
         raise RolloutError("controller 'policy' needs an act_fn")
     if gains is not None and not supports_gain_vmap(env):
         raise RolloutError("this env does not expose its PD gains for vmapping; run one env per gain set")
@@ -165,6 +168,8 @@ def run_rollouts(
         if kp.shape[1] != env.action_size:
             raise RolloutError(f"gain sets have {kp.shape[1]} entries, the env actuates {env.action_size} joints")
     act_size = env.action_size
+    if act_factory is not None:
+        act_fn = act_factory([env.subjects[env.combinations[int(c)][0]].subject_id for c in comb])
 
     def policy_actions(obs):
         if act_fn is None:
@@ -225,6 +230,32 @@ def run_rollouts(
             "combination": int(comb[i]),
         })
     return Rollout(dt=float(env.dt), slots=slots, signals=signals, env=env)
+
+
+def policy_act_factory(policy) -> Callable[[list[str]], Callable]:
+    """``act_factory`` for a TrainedPolicy: its ``act`` for a shared actor; for per-subject runs
+    (``policy.per_subject``) each slot gets its own subject's actor (``policy.subject_act(t)``)."""
+    import jax.numpy as jnp
+
+    if not getattr(policy, "per_subject", False):
+        return lambda ids: policy.act
+    trained = [s.subject_id for s in policy.subjects]
+
+    def factory(ids: list[str]) -> Callable:
+        missing = sorted({i for i in ids if i not in trained})
+        if missing:
+            raise RolloutError(f"subjects {missing}: this run trained one actor per subject ({trained}); it has none for them")
+        idx = jnp.asarray([trained.index(i) for i in ids])
+        used = sorted(set(int(i) for i in idx))
+        acts = {t: policy.subject_act(t) for t in used}
+
+        def act(obs):
+            outs = jnp.stack([acts[t](obs) if t in acts else jnp.zeros((obs.shape[0], policy.action_size)) for t in range(max(used) + 1)])
+            return outs[idx, jnp.arange(obs.shape[0])]
+
+        return act
+
+    return factory
 
 
 # ----------------------------------------------------------------------------------------------

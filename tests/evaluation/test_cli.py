@@ -1,0 +1,63 @@
+"""Bad input gives one clear line, not a traceback."""
+
+import json
+
+import pytest
+
+from gait_mjx.cli import main
+from gait_mjx.envs.synthetic import synthetic_reference
+from gait_mjx.envs.walker_env import default_env_config
+from gait_mjx.evaluation import evaluate as E
+from gait_mjx.evaluation.rollouts import zero_policy
+
+
+def _run(argv, capsys):
+    rc = main(argv)
+    err = capsys.readouterr().err
+    return rc, err
+
+
+def test_eval_run_folder_without_checkpoint(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("{}")
+    rc, err = _run(["eval", "--run-dir", str(tmp_path)], capsys)
+    assert rc == 2 and "no checkpoint" in err and str(tmp_path) in err and "Traceback" not in err
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "7").mkdir()  # an empty step folder is no checkpoint either
+    rc, err = _run(["eval", "--run-dir", str(tmp_path)], capsys)
+    assert rc == 2 and "no checkpoint" in err
+
+
+def test_eval_missing_run_folder(tmp_path, capsys):
+    rc, err = _run(["eval", "--run-dir", str(tmp_path / "nope")], capsys)
+    assert rc == 2 and "no such run folder" in err
+
+
+@pytest.mark.parametrize("cmd", ["eval", "sweep"])
+def test_mass_scale_zero_or_below(tmp_path, capsys, cmd):
+    for bad in ("0", "-0.1"):
+        rc, err = _run([cmd, "--run-dir", str(tmp_path), "--mass-scales", "1.0", bad], capsys)
+        assert rc == 2 and "must be > 0" in err and bad in err
+
+
+def test_policy_that_cannot_take_the_subjects_observations():
+    s = synthetic_reference("x")
+    pol = E.SimplePolicy(act=zero_policy(4), observation_size=30, env_config=default_env_config(), subjects=[s])
+    with pytest.raises(E.EvaluationError, match=r"observations of size 34, the policy takes 30"):
+        E.evaluate(pol, [s], ["x"], mass_scales=(1.0,), n_steps=5, video=0)
+
+
+def test_unknown_subject_ids(tmp_path):
+    from gait_mjx.data.reference import save_references
+
+    s = synthetic_reference("x")
+    pol = E.SimplePolicy(act=zero_policy(4), observation_size=34, env_config=default_env_config(), subjects=[s])
+    with pytest.raises(E.EvaluationError, match=r"\['nobody'\] are not among the run's training subjects"):
+        E.select_subjects(pol, None, ["nobody"], None)
+    ref = tmp_path / "ref.json"
+    save_references(ref, [synthetic_reference("h1"), synthetic_reference("h2")])
+    subjects, trained, _ = E.select_subjects(pol, None, None, ref)  # held-out file adds its subjects
+    assert [t.subject_id for t in subjects] == ["x", "h1", "h2"] and trained == ["x"]
+    subjects, _, _ = E.select_subjects(pol, ref, ["h2"], None)
+    assert [t.subject_id for t in subjects] == ["h2"]
+    with pytest.raises(ValueError, match="not found"):
+        E.select_subjects(pol, ref, ["zz"], None)

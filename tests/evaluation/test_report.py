@@ -1,0 +1,115 @@
+"""Results assembly, metrics.json schema, report.md and figures on synthetic records (no simulation)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gait_mjx.data.fourier import design_matrix
+from gait_mjx.envs.synthetic import synthetic_reference
+from gait_mjx.evaluation import evaluate as E
+from gait_mjx.evaluation import metrics as M
+from gait_mjx.evaluation import plots
+from gait_mjx.evaluation.report import check_schema, write_report
+
+DT = 0.01
+
+
+def _record(subject, err_amp, lag_s, T=1500, fall_at=None, torque_amp=30.0):
+    """A walker that follows ``subject``'s reference with a lag and an offset: known, nonzero errors."""
+    t = (np.arange(T) + 1) * DT
+    ph_ref = (t / subject.stride_time_s) % 1.0
+    ph = ((t - lag_s) / subject.stride_time_s) % 1.0
+    q_ref = design_matrix(ph_ref, subject.harmonics) @ subject.joint_coeffs.T
+    q = design_matrix(ph, subject.harmonics) @ subject.joint_coeffs.T + err_amp
+    contact = np.stack([(ph > 0.02) & (ph < 0.62), ((ph + 0.5) % 1 > 0.02) & ((ph + 0.5) % 1 < 0.62)], 1)
+    h = E.reference_heights(subject, ph)
+    done = np.zeros(T, bool)
+    if fall_at is not None:
+        done[fall_at:] = True
+    tau = torque_amp * np.sin(2 * np.pi * ph)[:, None] * np.array([1.0, 1.5, -1.0, -1.5]) + 20
+    return {
+        "q": q, "dq": np.gradient(q, DT, axis=0), "q_ref": q_ref, "dq_ref": np.gradient(q_ref, DT, axis=0),
+        "torque_nm": tau, "foot_contact": contact.astype(np.float32), "hip_height_m": h[:, 0],
+        "ankle_heights_m": h[:, 1:], "forward_velocity_mps": np.full(T, subject.speed_mps), "phase": ph_ref,
+        "done": done,
+    }
+
+
+@pytest.fixture(scope="module")
+def results():
+    a = synthetic_reference("a")
+    b = synthetic_reference("b", height_m=1.6, mass_kg=60.0, stride_time_s=1.0, speed_mps=1.1)
+    recs = {}
+    for s in (a, b):
+        for k, bump in ((0.95, 1.04), (1.0, 1.0), (1.05, 1.06)):
+            recs[(s.subject_id, k, "policy")] = E.Record(_record(s, 0.02 * bump, 0.0), DT)
+            recs[(s.subject_id, k, "pd")] = E.Record(_record(s, 0.05 * bump, 0.02, torque_amp=40.0), DT)
+    return E.assemble(recs, [a, b], ["a"], (0.95, 1.0, 1.05))
+
+
+def test_constant_offset_gives_known_rmse_and_reduction(results):
+    s = results["subjects"]["a"]
+    # hip_r has an offset of 0.02 rad and no lag: per-cycle RMSE 0.02 exactly
+    assert s["policy"]["rmse_rad"]["hip_r"][0] == pytest.approx(0.02, rel=1e-9)
+    assert s["policy"]["rmse_rad"]["hip_r"][1] == pytest.approx(0.0, abs=1e-12)
+    assert s["policy"]["cycles"]["kept"] == 10 and s["policy"]["cycles"]["enough"]
+    assert s["comparison"]["rmse_reduction_pct"]["hip"] > 50  # lag + bigger offset for PD
+    assert s["policy"]["falls"] == 0
+    assert s["trained_on"] and not results["subjects"]["b"]["trained_on"]
+    assert results["generalisation"]["heldout_subjects"] == ["b"]
+
+
+def test_robustness_change_pct(results):
+    r = results["robustness"]["subjects"]["a"]["policy"]
+    assert r["1.05"]["change_pct"]["hip"] == pytest.approx(6.0, rel=1e-6)
+    assert r["0.95"]["change_pct"]["hip"] == pytest.approx(4.0, rel=1e-6)
+    assert results["robustness"]["worst_change_pct_within_5pct"]["policy"]["hip"] == pytest.approx(6.0, rel=1e-6)
+    assert results["robustness"]["policy_within_method_bounds"]["hip"] is True
+
+
+def test_metrics_json_schema_and_report(results, tmp_path):
+    md, js = write_report(results, tmp_path)
+    doc = json.loads(js.read_text())
+    assert check_schema(doc) == []
+    for ctrl in ("policy", "pd"):
+        for j in ("hip", "knee", "hip_r", "hip_l", "knee_r", "knee_l"):
+            m, sd = doc["subjects"]["a"][ctrl]["rmse_rad"][j]
+            assert math.isfinite(m) and sd >= 0
+        lo, hi = doc["subjects"]["a"][ctrl]["torque_range_nm"]["hip_r"]
+        assert lo < hi
+        assert doc["subjects"]["a"][ctrl]["torque_rate_rms"]["all"] > 0
+    text = md.read_text()
+    assert "0.028 ± 0.003" in text and "0.035 ± 0.004" in text  # the method's numbers beside ours
+    assert "| a | yes | policy |" in text and "| b | **no** | policy |" in text
+
+
+def test_schema_check_finds_missing_fields(results):
+    doc = json.loads(json.dumps({"format": "gait_mjx.eval/1", **{k: v for k, v in results.items() if k == "subjects"}}))
+    del doc["subjects"]["a"]["pd"]["rmse_rad"]["knee_l"]
+    del doc["subjects"]["b"]["policy"]["falls"]
+    problems = check_schema(doc)
+    assert any("a.pd.rmse_rad.knee_l" in p for p in problems) and any("b.policy.falls" in p for p in problems)
+
+
+def test_figures_are_written(results, tmp_path):
+    a = synthetic_reference("a")
+    recs = {"policy": _record(a, 0.02, 0.0), "pd": _record(a, 0.05, 0.02, fall_at=900)}
+    kept = results["subjects"]["a"]["policy"]["cycles"]["kept_ranges_s"]
+    paths = [
+        plots.joint_tracking(recs, DT, tmp_path / "j.png", "a", kept),
+        plots.limit_cycles(recs, DT, tmp_path / "lc.png", kept, "a"),
+        plots.rmse_comparison(results["subjects"], tmp_path / "cmp.png"),
+    ]
+    for p in paths:
+        assert p.is_file() and p.stat().st_size > 10_000 and p.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_training_curve_from_metrics_jsonl(tmp_path):
+    rows = [{"epoch": i, "env_steps": 1000 * i, "episode_return": 10.0 * i, "per_training": {"episode_return": [1, 2]}} for i in range(1, 6)]
+    (tmp_path / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\nnot json\n")
+    assert plots.training_curve(tmp_path / "metrics.jsonl", tmp_path / "ret.png").is_file()
+    (tmp_path / "empty.jsonl").write_text(json.dumps({"epoch": 1}) + "\n")
+    assert plots.training_curve(tmp_path / "empty.jsonl", tmp_path / "none.png") is None
+    assert plots.training_curve(tmp_path / "missing.jsonl", tmp_path / "none.png") is None

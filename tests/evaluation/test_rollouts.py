@@ -1,0 +1,132 @@
+"""Rollouts on the MJX walker: one small compiled program shared by the fast tests (random policy vs PD)."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from gait_mjx.envs.synthetic import synthetic_reference
+from gait_mjx.envs.walker_env import WalkerEnv, default_env_config
+from gait_mjx.evaluation import rollouts as RO
+
+STEPS = 60
+
+
+@pytest.fixture(scope="module")
+def env():
+    return WalkerEnv(RO.eval_env_config(default_env_config()), [synthetic_reference("syn")], (0.95, 1.0))
+
+
+@pytest.fixture(scope="module")
+def rollout(env):
+    act = RO.random_policy(env.observation_size, env.action_size, seed=3, scale=3.0)
+    return RO.run_rollouts(env, act, STEPS)
+
+
+def test_slots_cover_subjects_scales_controllers(rollout):
+    keys = {(s["subject_id"], s["mass_scale"], s["controller"]) for s in rollout.slots}
+    assert keys == {("syn", k, c) for k in (0.95, 1.0) for c in ("policy", "pd")}
+    assert rollout.signals["q"].shape == (4, STEPS, 7)
+    assert rollout.signals["torque_nm"].shape == (4, STEPS, 4)
+    assert rollout.signals["qpos"].shape[:2] == (4, STEPS)
+    assert rollout.dt == pytest.approx(0.01)
+
+
+def test_policy_slot_differs_from_pd_and_mass_matters(rollout):
+    tau = rollout.signals["torque_nm"]
+    p, b = rollout.index("syn", 1.0, "policy"), rollout.index("syn", 1.0, "pd")
+    assert np.max(np.abs(tau[p] - tau[b])) > 1.0  # the residual acts (up to 20 N*m)
+    q = rollout.signals["q"]
+    light = rollout.index("syn", 0.95, "pd")
+    assert np.max(np.abs(q[light] - q[b])) > 1e-5
+    # deterministic reset: both start from the reference at phase 0
+    np.testing.assert_allclose(rollout.signals["q_ref"][p, 0], rollout.signals["q_ref"][b, 0], atol=1e-6)
+
+
+def test_done_is_monotone_and_fallen_walkers_are_frozen(rollout):
+    done = rollout.signals["done"]
+    assert np.all(np.diff(done.astype(int), axis=1) >= 0)
+    for i in range(done.shape[0]):
+        idx = np.flatnonzero(done[i])
+        if idx.size > 1:
+            qp = rollout.signals["qpos"][i]
+            np.testing.assert_array_equal(qp[idx[0]:], np.broadcast_to(qp[idx[0]], qp[idx[0]:].shape))
+
+
+def test_pd_torque_is_the_pd_law_on_the_recorded_state(rollout, env):
+    # the PD slot's torque at the last physics substep is close to Kp e + Kd de on the recorded state
+    # (recorded after the control step; the residual is zero) - a loose check of the masking
+    b = rollout.index("syn", 1.0, "pd")
+    s = rollout.walker(b)
+    n = int(np.argmax(s["done"])) if s["done"].any() else STEPS
+    cols = [0, 1, 3, 4]
+    e = s["q_ref"][:n, cols] - s["q"][:n, cols]
+    de = s["dq_ref"][:n, cols] - s["dq"][:n, cols]
+    kp, kd = np.asarray(env._kp), np.asarray(env._kd)
+    pd = np.clip(kp * e + kd * de, -80, 80)
+    corr = np.corrcoef(pd[:, 0], s["torque_nm"][:n, 0])[0, 1]
+    assert corr > 0.9
+
+
+def test_mass_scale_must_be_positive():
+    with pytest.raises(RO.RolloutError, match="must be > 0"):
+        RO.check_mass_scales([1.0, 0.0])
+    with pytest.raises(RO.RolloutError, match="must be > 0"):
+        RO.check_mass_scales([-0.5])
+    assert RO.check_mass_scales([1.05, 0.95, 1.0]) == (0.95, 1.0, 1.05)
+
+
+def test_rollout_steps_cover_the_cycles():
+    from gait_mjx.evaluation.metrics import CycleConfig
+
+    n = RO.rollout_steps([1.0, 1.2], 0.01, CycleConfig(transient_cycles=2, keep_cycles=10))
+    assert n * 0.01 >= 13 * 1.2
+
+
+@pytest.mark.slow
+def test_zero_action_equals_residual_scale_zero(env):
+    """PD baseline = policy env with zero action = env with control.residual_scale_nm = 0."""
+    rnd = RO.random_policy(env.observation_size, env.action_size, seed=1, scale=3.0)
+    a = RO.run_rollouts(env, rnd, 40, controllers=("pd",))
+    cfg0 = RO.pd_env_config(env.config)
+    env0 = WalkerEnv(cfg0, env.subjects, env.mass_scales)
+    b = RO.run_rollouts(env0, rnd, 40, controllers=("policy",))
+    for k in ("q", "torque_nm", "qpos"):
+        np.testing.assert_allclose(a.signals[k], b.signals[k], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_vmapped_gains_equal_an_env_built_with_them(env):
+    kp = np.asarray(env._kp) * 0.7
+    kd = np.asarray(env._kd) * 1.3
+    a = RO.run_rollouts(env, None, 40, controllers=("pd",), gains=[(np.asarray(env._kp), np.asarray(env._kd)), (kp, kd)])
+    c = env.config.control
+    ctl = dataclasses.replace(c, kp_hip=c.kp_hip * 0.7, kp_knee=c.kp_knee * 0.7, kd_hip=c.kd_hip * 1.3, kd_knee=c.kd_knee * 1.3)
+    env2 = WalkerEnv(dataclasses.replace(env.config, control=ctl), env.subjects, env.mass_scales)
+    b = RO.run_rollouts(env2, None, 40, controllers=("pd",))
+    for k in range(len(b.slots)):
+        i = a.index(b.slots[k]["subject_id"], b.slots[k]["mass_scale"], "pd", gains=1)
+        np.testing.assert_allclose(a.signals["q"][i], b.signals["q"][k], atol=1e-5)
+
+
+def test_report_schema_on_a_small_rollout(rollout, env, tmp_path):
+    """A real (short, falling or not) rollout through assemble -> metrics.json/report.md; the schema holds."""
+    import json
+
+    from gait_mjx.evaluation import evaluate as E
+    from gait_mjx.evaluation.metrics import CycleConfig
+    from gait_mjx.evaluation.report import check_schema, write_report
+
+    recs = {}
+    for i, s in enumerate(rollout.slots):
+        recs[(s["subject_id"], s["mass_scale"], s["controller"])] = E.Record(rollout.walker(i), rollout.dt, model=rollout.mj_model(i))
+    res = E.assemble(recs, env.subjects, ["syn"], (0.95, 1.0), CycleConfig(transient_cycles=0, keep_cycles=1))
+    md, js = write_report(res, tmp_path)
+    doc = json.loads(js.read_text())
+    assert check_schema(doc) == []
+    for ctrl in ("policy", "pd"):
+        m = doc["subjects"]["syn"][ctrl]
+        assert m["falls"] in (0, 1) and m["record"]["duration_s"] > 0
+        assert m["record"]["rmse_rad"]["hip"] >= 0
+    assert "## Robustness" in md.read_text()
