@@ -38,6 +38,7 @@ def register(subparsers) -> None:
     s = sub.add_parser("show", help="print the Table-1 characteristics of a reference file and write figures")
     s.add_argument("file", help="reference file (JSON)")
     s.add_argument("--figures", default=None, metavar="DIR", help="write PNG figures (angles +-1 sd, heights) here")
+    s.add_argument("--dpi", type=int, default=110, help="figure resolution (default 110)")
     s.set_defaults(func=_show)
 
     a = sub.add_parser("angles", help="per-frame sagittal angles of one trial as CSV (degrees)")
@@ -114,7 +115,7 @@ def _show(args) -> int:
     if args.figures:
         from gait_mjx.data.plots import write_figures
 
-        for f in write_figures(refs, args.figures):
+        for f in write_figures(refs, args.figures, dpi=args.dpi):
             print(f"figure: {f}")
     return 0
 

@@ -30,7 +30,7 @@ def _band(ax, x, mc, scale, color, label=None):
     ax.plot(x, m, color=color, lw=1.2, label=label)
 
 
-def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path) -> list[pathlib.Path]:
+def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path, dpi: int = 110) -> list[pathlib.Path]:
     plt = _plt()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -58,7 +58,7 @@ def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path)
     fig.suptitle("Reference joint angles, mean +- 1 sd over the cycles used")
     fig.tight_layout()
     files.append(out / "angles.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=dpi)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharex=True)
@@ -73,7 +73,7 @@ def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path)
     fig.suptitle("Hip and ankle heights over the gait cycle (cf. the article's Fig. 2)")
     fig.tight_layout()
     files.append(out / "heights.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=dpi)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharex=True)
@@ -87,6 +87,6 @@ def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     files.append(out / "eq_angles.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=dpi)
     plt.close(fig)
     return files
