@@ -121,3 +121,12 @@ def test_unknown_extension_and_missing_file(tmp_path):
         read_trial(f)
     with pytest.raises(FormatError, match="no such file"):
         read_trial(tmp_path / "nope.c3d")
+
+
+def test_duplicate_marker_names_in_c3d(tmp_path, source):
+    raw = (source / "2014001" / "2014001_C4_05.c3d").read_bytes()
+    assert raw.count(b"L_IPS") >= 1
+    f = tmp_path / "dup.c3d"
+    f.write_bytes(raw.replace(b"L_IPS", b"L_IAS", 1))  # two markers now called L_IAS
+    with pytest.raises(MarkerError, match=r"dup\.c3d: duplicate marker names \['L_IAS'\]"):
+        read_trial(f)
