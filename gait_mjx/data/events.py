@@ -8,11 +8,11 @@
   a plate get force-plate events.
 * ``kinematic_events``: foot strike from the foot velocity algorithm (O'Connor et al. 2007, Gait
   Posture 25:469: minimum of the vertical velocity of the heel-toe midpoint, i.e. the end of the foot's
-  descent), foot off from Zeni et al. (2008, Gait Posture 27:710: minimum of the toe's forward position
-  relative to the pelvis), on markers low-passed at 15 Hz. The detected times are then shifted by
-  ``strike_shift_s`` / ``off_shift_s`` (defaults measured on the shared data against the labelled
-  events: see docs/data.md). Zeni's heel-based strike was tried first: sd 1.2 frames, worst 3.7 frames
-  after removing its bias, against 1.0 and 2.5 for the foot velocity algorithm.
+  descent) searched near each Zeni strike (Zeni et al. 2008, Gait Posture 27:710: heel most forward of
+  the pelvis), foot off from Zeni (toe most behind the pelvis), on markers low-passed at 15 Hz. The
+  detected times are shifted by their systematic offsets (defaults measured on the shared data against
+  the labelled events: see docs/data.md). Zeni's heel-based strike alone gave sd 1.2 frames and a worst
+  case of 3.7 frames after removing its bias; with the foot-velocity refinement sd 1.1, worst 3.2.
 
 Force plates of the shared data: their Fz is stored with a 50 N dead band (values below 50 N are exactly
 0), so a force-plate strike is at most ~1 frame late and a force-plate foot off 1-9 frames early (the
@@ -38,7 +38,7 @@ class EventConfig:
     min_contact_s: float = 0.1
     cutoff_hz: float = 15.0  # low-pass of the markers used for kinematic events
     fva_prominence_mps: float = 0.15
-    strike_heel_height_m: float = 0.08  # a strike candidate needs the heel within this of its lowest level
+    strike_heel_height_m: float = 0.05  # a strike candidate needs the heel within this of its lowest level
     # systematic offsets of the two kinematic methods, measured on the 24 shared trials against their
     # labelled events (kinematic - labelled before the shift: strike +1.7 +- 1.0 frames, off -1.1 +- 1.1
     # frames at 100 Hz); the shift removes them
