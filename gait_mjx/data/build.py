@@ -227,9 +227,13 @@ def characteristics(anthro: dict, cycles: Sequence[Cycle], mc: dict, delta: floa
         ch[f"{e}_range_rad"] = [float(m.min()), float(m.max())]
     if fast:
         ch["fast"] = summarise(fast)
-        fm, _ = pooled_cycles(fast)
+        fm, fdelta = pooled_cycles(fast)
         ch["fast"]["peak_knee_flexion_deg"] = float(deg(fm["knee_r"]["mean"].max()))
         ch["fast"]["hip_flexion_range_deg"] = float(deg(np.ptp(fm["hip_r"]["mean"])))
+        # fast-speed mean cycles on the right-leg phase (left joints = these shifted by the fast delta)
+        ch["fast"]["contralateral_strike_phase"] = fdelta
+        ch["fast"]["mean_cycles"] = {k: {"mean": np.round(fm[k]["mean"], 5).tolist(), "sd": np.round(fm[k]["sd"], 5).tolist()}
+                                     for k in ("hip_r", "knee_r", "ankle_r", "trunk", "hip_z", "ankle_r_z")}
     return ch
 
 

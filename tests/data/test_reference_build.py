@@ -84,6 +84,8 @@ def test_table1_characteristics_plausible(references):
         assert c["stance_pct"] + c["swing_pct"] == pytest.approx(100.0)
         assert 18 <= c["double_support_pct"] <= 38, sid
         assert c["fast"]["speed_mps"] > c["speed_mps"], sid  # C5 is the fast trial
+        assert len(c["fast"]["mean_cycles"]["knee_r"]["mean"]) == N_POINTS
+        assert c["fast"]["cadence_steps_per_min"] > c["cadence_steps_per_min"], sid
         assert 0.7 <= c["hip_z_min_m"] < c["hip_z_max_m"] <= 0.95
         assert 0.04 <= c["ankle_r_z_min_m"] <= 0.09 and 0.17 <= c["ankle_r_z_max_m"] <= 0.27
         for k in ("mean", "sd"):
