@@ -1,18 +1,19 @@
 """DDPG training over many parallel walkers of any brax ``Env``: one jitted epoch per host round trip.
 
-    trainer = DDPGTrainer([env], cfg, episode_length=1000, randomization_fns=[env.randomization_fn(cfg.num_envs)])
+    trainer = DDPGTrainer(env, cfg, episode_length=1000, randomization_fns=env.randomization_fn(cfg.num_envs))
     ts = trainer.init()                      # TrainingState (a pytree; leading axis per training if several)
     for _ in range(epochs):
         ts, metrics = trainer.epoch(ts)      # lax.scan over cfg.steps_per_epoch agent steps, donated state
     act = trainer.policy(ts)                 # deterministic actor, obs -> action in [-1, 1]
 
-One agent step of all walkers: actor + noise (per dimension) -> env step -> insert the transitions (with the
-real last observation of an episode, the termination flag apart from truncation) -> reset finished walkers
-with fresh keys -> K gradient updates (critic, actor, Polyak targets) once the buffer holds
+One agent step of all walkers: reset the walkers whose episode ended last step (fresh keys) -> actor + noise
+(per dimension) -> env step -> insert the transitions (with the real last observation of an episode, the
+termination flag apart from truncation) -> K gradient updates (critic, actor, Polyak targets) once the buffer holds
 ``learning_starts`` transitions.
 
-Several envs (one per subject, same structure) give independent trainings vmapped in one program
-(``--per-subject``): every leaf of the TrainingState then has a leading training axis.
+A list of randomization functions (e.g. one per subject, each laying out that subject's systems over the
+walkers) gives independent trainings vmapped in one program (``--per-subject``): every leaf of the
+TrainingState then has a leading training axis.
 
 The env's ``sys`` is passed to the jitted functions as an argument (not baked in as a constant), so it can
 differ per training; batching follows brax's ``DomainRandomizationVmapWrapper`` (``randomization_fn(sys) ->
@@ -129,6 +130,10 @@ class BatchedEnv:
         return jax.lax.cond(jnp.any(done), do_reset, lambda s: s, state)
 
 
+def _axes(in_axes):
+    return jax.tree.flatten(in_axes, is_leaf=lambda x: x is None)[0]
+
+
 def _optimizer(lr: float, clip: float) -> optax.GradientTransformation:
     parts = [optax.clip_by_global_norm(clip)] if clip and clip > 0 else []
     return optax.chain(*parts, optax.adam(lr))
@@ -153,35 +158,40 @@ def _check_config(cfg: DDPGConfig) -> None:
 class DDPGTrainer:
     """Builds the jitted ``init`` and ``epoch`` of DDPG for one env (or one per independent training)."""
 
-    def __init__(self, envs: Sequence[Any], cfg: DDPGConfig, episode_length: int,
-                 randomization_fns: Sequence[Callable | None] | None = None, action_repeat: int = 1,
-                 track_metric: str | None = None):
+    def __init__(self, env, cfg: DDPGConfig, episode_length: int,
+                 randomization_fns: Sequence[Callable | None] | Callable | None = None, action_repeat: int = 1,
+                 track_fn: Callable[[Any], jax.Array] | None = None):
+        """``randomization_fns``: None or one brax randomization_fn (one training), or a list of them: one
+        independent training per entry, vmapped (each fn gives that training's (sys_v, in_axes); the
+        in_axes and tree structure must agree)."""
         _check_config(cfg)
-        envs = list(envs)
-        if not envs:
-            raise ValueError("DDPGTrainer needs at least one env")
-        fns = list(randomization_fns) if randomization_fns is not None else [None] * len(envs)
-        if len(fns) != len(envs):
-            raise ValueError(f"{len(envs)} envs but {len(fns)} randomization functions")
+        if randomization_fns is None or callable(randomization_fns):
+            fns = [randomization_fns]
+            self.batched = False
+        else:
+            fns = list(randomization_fns)
+            if not fns:
+                raise ValueError("randomization_fns: an empty list (one entry per training)")
+            self.batched = len(fns) > 1
         self.cfg = cfg
-        self.num_trainings = len(envs)
-        self.batched = len(envs) > 1
-        self.track_metric = track_metric
-        benvs = [BatchedEnv(e, cfg.num_envs, episode_length, action_repeat, f) for e, f in zip(envs, fns)]
+        self.num_trainings = len(fns)
+        self.track_fn = track_fn  # batched env State -> [num_envs] tracking error per step (shown, not learned)
+        benvs = [BatchedEnv(env, cfg.num_envs, episode_length, action_repeat, f) for f in fns]
         self.benv = benvs[0]  # traced with each training's sys swapped in
         if self.batched:
             s0 = jax.tree.structure(benvs[0].sys_v)
             for i, b in enumerate(benvs[1:], 1):
-                if jax.tree.structure(b.sys_v) != s0 or b.in_axes != benvs[0].in_axes:
-                    raise ValueError(f"env {i} differs in structure from env 0; independent trainings need envs of one shape")
+                if jax.tree.structure(b.sys_v) != s0 or _axes(b.in_axes) != _axes(benvs[0].in_axes):
+                    raise ValueError(f"training {i}'s system differs in structure from training 0's; "
+                                     "independent trainings need systems of one shape")
             self.sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *[b.sys_v for b in benvs])
         else:
             self.sys_v = benvs[0].sys_v
-        obs_size = envs[0].observation_size
+        obs_size = env.observation_size
         if not isinstance(obs_size, int):
             raise ValueError(f"DDPG needs a flat observation vector; the env's observation_size is {obs_size!r}")
         self.observation_size = int(obs_size)
-        self.action_size = int(envs[0].action_size)
+        self.action_size = int(env.action_size)
         self.networks: DDPGNetworks = make_networks(
             self.observation_size, self.action_size, cfg.actor_hidden, cfg.critic_hidden, cfg.actor_last_layer_scale
         )
@@ -231,7 +241,11 @@ class DDPGTrainer:
         k_actor, k_critic, k_env, k_run = jax.random.split(key, 4)
         actor_params = self.networks.actor_init(k_actor)
         critic_params = self.networks.critic_init(k_critic)
-        env_state = self.benv.reset(sys_v, k_env)
+        # A placeholder state marked done: the first agent step resets every walker, so the reset is
+        # compiled once (inside the epoch) instead of twice.
+        shapes = jax.eval_shape(self.benv.reset, sys_v, k_env)
+        env_state = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+        env_state = env_state.replace(done=jnp.ones_like(env_state.done))
         obs0 = env_state.obs[0]
         example = replay.Transition(
             obs=obs0, action=jnp.zeros((self.action_size,), jnp.float32), reward=jnp.zeros((), jnp.float32),
@@ -311,17 +325,19 @@ class DDPGTrainer:
     def _agent_step(self, ts: TrainingState, sys_v) -> tuple[TrainingState, dict]:
         cfg = self.cfg
         key, k_noise, k_reset, k_upd = jax.random.split(ts.key, 4)
-        obs = ts.env_state.obs
+        env_state = self.benv.auto_reset(sys_v, ts.env_state, k_reset)  # walkers done last step start anew
+        obs = env_state.obs
         a = self.networks.actor_apply(self._norm(ts), ts.actor_params, obs)
         noise_state, eps = noise.sample(cfg.noise, ts.noise, k_noise, self._sigma(ts))
         action = jnp.clip(a + eps, -1.0, 1.0)
-        ns = self.benv.step(sys_v, ts.env_state, action)
+        ns = self.benv.step(sys_v, env_state, action)
         done = ns.done
         terminal = done * (1.0 - ns.info["truncation"])
         tr = replay.Transition(obs=obs, action=action, reward=ns.reward.astype(jnp.float32),
                                next_obs=ns.obs, terminal=terminal.astype(jnp.float32))
-        track = ns.metrics.get(self.track_metric, jnp.zeros_like(ns.reward)) if self.track_metric else jnp.zeros_like(ns.reward)
-        step_metrics = {"reward": jnp.mean(ns.reward), "terminations": jnp.sum(terminal), "truncations": jnp.sum(ns.info["truncation"])}
+        track = self.track_fn(ns).astype(jnp.float32) if self.track_fn is not None else jnp.zeros_like(ns.reward)
+        step_metrics = {"reward": jnp.mean(ns.reward), "tracking": jnp.mean(track),
+                        "terminations": jnp.sum(terminal), "truncations": jnp.sum(ns.info["truncation"])}
         for k, v in ns.metrics.items():
             step_metrics[f"env/{k}"] = jnp.mean(v)
         ts = ts.replace(
@@ -329,7 +345,7 @@ class DDPGTrainer:
             normalizer=update_stats(ts.normalizer, obs) if cfg.normalize_observations else ts.normalizer,
             episodes=record_episodes(ts.episodes, ns.reward, track, done),
             noise=noise.reset_where(cfg.noise, noise_state, done),
-            env_state=self.benv.auto_reset(sys_v, ns, k_reset),
+            env_state=ns,
             key=key,
             step=ts.step + 1,
         )

@@ -1,0 +1,31 @@
+"""Thousands of walkers on one GPU: the method's networks and discount, batched data collection.
+
+4096 walkers over the 5 default subjects (x3 link-mass scales, +-5 %), 50 agent steps per epoch
+(204,800 transitions), replay of 2e6 transitions (~0.6 GB float32 with obs 34 + next obs 34), mini-batches of
+4096 and 8 updates per agent step of all walkers (1 update per 512 transitions; measured with
+experiments/bench_train.py). Larger learning rates than the paper's (3e-4 / 1e-3) go with the larger
+batches; the stopping rule is the paper's (mean of the last 100 episodes > 250, at most 10,000 episodes
+counted over all walkers would stop after ~2.5 episodes per walker, so max_episodes is raised).
+"""
+
+import dataclasses
+
+from gait_mjx.agents.ddpg.config import DDPGConfig
+from gait_mjx.agents.ddpg.noise import NoiseConfig
+from gait_mjx.training.config import RunConfig, TrainConfig, default_train_config
+
+
+def config() -> TrainConfig:
+    base = default_train_config()
+    return dataclasses.replace(
+        base,
+        ddpg=DDPGConfig(
+            actor_hidden=(256, 128), critic_hidden=(256, 128), actor_lr=3e-4, critic_lr=1e-3, discount=0.99,
+            tau=5e-3, batch_size=4096, grad_clip_norm=1.0, buffer_size=2_000_000,
+            num_envs=4096, steps_per_epoch=50, updates_per_step=8, learning_starts=100_000,
+            normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.2),
+            return_window=100,
+        ),
+        run=RunConfig(mass_scales=(0.95, 1.0, 1.05), max_episodes=1_000_000, stop_return=250.0,
+                      total_env_steps=200_000_000, checkpoint_every_epochs=50, checkpoint_buffer=False),
+    )

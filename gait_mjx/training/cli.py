@@ -1,0 +1,195 @@
+"""``gait-mjx train``: train the DDPG residual of the walker; resume, time caps, run folders.
+
+    gait-mjx train [--config NAME] [--set KEY=VALUE ...] [--subjects ID ...] [--reference FILE]
+                   [--run-dir DIR] [--minutes M] [--per-subject] [--resume | --resume-if-exists]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import time
+
+
+class RunDirError(ValueError):
+    """A run folder that cannot be used as asked (holds another run, or nothing to resume)."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train the DDPG residual (PD + learned torque) of the walker",
+        description="Train DDPG over many parallel walkers. The default config is 'gpu' on a GPU, else 'cpu' "
+        "(named configs: experiments/configs/). A run folder holds config.json, reference.json, metrics.jsonl, "
+        "TensorBoard events (tb/) and Orbax checkpoints (checkpoints/).",
+    )
+    p.add_argument("--config", metavar="NAME", help="named config (experiments/configs/NAME.py); default: gpu on a GPU, else cpu")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], help="override a config key, e.g. ddpg.batch_size=256 (repeatable)")
+    p.add_argument("--subjects", metavar="ID", nargs="+", help="subject ids of the reference file (default: all)")
+    p.add_argument("--reference", metavar="FILE", help="reference file (default: the shipped assets/references/default.json)")
+    p.add_argument("--run-dir", metavar="DIR", help="run folder (default: runs/<config>-<time>)")
+    p.add_argument("--minutes", type=float, metavar="M", help="wall-clock cap of this invocation; a checkpoint is left at the end")
+    p.add_argument("--per-subject", action="store_true", help="independent agents, one per subject, in one program")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue the run in --run-dir (error if there is none)")
+    g.add_argument("--resume-if-exists", action="store_true", help="continue the run in --run-dir if there is one, else start it")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still go to metrics.jsonl)")
+    p.set_defaults(func=main)
+
+
+def _enable_compile_cache() -> None:
+    import jax
+
+    d = os.environ.get("GAIT_MJX_JAX_CACHE", str(pathlib.Path.home() / ".cache" / "gait_mjx" / "jax"))
+    if d and d.lower() != "off":
+        try:
+            jax.config.update("jax_compilation_cache_dir", d)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+        except Exception:  # older/newer jax without these options: compile every time
+            pass
+
+
+def main(args: argparse.Namespace) -> int:
+    import warnings
+
+    warnings.filterwarnings("ignore", message=".*donated buffers.*")
+    _enable_compile_cache()
+
+    import jax
+    import numpy as np
+
+    from gait_mjx.config import ConfigError, apply_overrides, load_config, save_config
+    from gait_mjx.data.reference import default_reference_path, load_references, save_references
+    from gait_mjx.training.checkpoint import CheckpointError, Checkpointer, latest_epoch
+    from gait_mjx.training.config import (
+        TrainConfig,
+        build_config,
+        config_fingerprint,
+        default_config_name,
+        incompatible_differences,
+    )
+    from gait_mjx.training.logging import RunLogger
+    from gait_mjx.training.loop import Budget, stop_reason, train_loop
+    from gait_mjx.training.run import make_trainer
+
+    overrides = list(args.set or [])
+    if args.subjects:
+        overrides.append("run.subjects=" + ",".join(args.subjects))
+    if args.per_subject:
+        overrides.append("run.per_subject=true")
+    if args.minutes is not None and args.minutes < 0:
+        raise ConfigError(f"--minutes must be >= 0, got {args.minutes}")
+
+    run_dir = pathlib.Path(args.run_dir) if args.run_dir else None
+    if run_dir is None:
+        if args.resume or args.resume_if_exists:
+            raise RunDirError("--resume needs --run-dir DIR")
+        name = args.config or default_config_name()
+        run_dir = pathlib.Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"--run-dir {run_dir} is a file, not a folder")
+    cfg_path = run_dir / "config.json"
+    existing_epoch = latest_epoch(run_dir) if run_dir.is_dir() else None
+    existing = cfg_path.is_file() or existing_epoch is not None
+    resume = bool(args.resume or (args.resume_if_exists and existing))
+    if existing and not resume:
+        raise RunDirError(
+            f"{run_dir} already holds a training run ({'checkpoint at epoch ' + str(existing_epoch) if existing_epoch is not None else 'config.json, no checkpoint yet'}); pass --resume to continue it "
+            "or choose another --run-dir (nothing was overwritten)"
+        )
+    if args.resume and not existing:
+        raise RunDirError(f"{run_dir}: no run to resume (no config.json or checkpoints/)")
+
+    if resume:
+        if not cfg_path.is_file():
+            raise RunDirError(f"{run_dir} has checkpoints but no config.json; cannot tell how it was trained")
+        stored = load_config(TrainConfig, cfg_path)
+        if args.config:
+            cfg = build_config(args.config, overrides)
+        else:
+            cfg = apply_overrides(stored, overrides)
+        bad = incompatible_differences(stored, cfg)
+        if bad:
+            raise ConfigError(
+                f"{run_dir} was trained with config {stored.name!r}; the requested config differs in {', '.join(bad)} "
+                "(only budgets and logging may change on resume); use another --run-dir for a new run"
+            )
+        ref_path = run_dir / "reference.json"
+        subjects = load_references(ref_path)
+        if args.reference:
+            given = load_references(args.reference)
+            by_id = {s.subject_id: s for s in given}
+            same = all(s.subject_id in by_id and np.allclose(by_id[s.subject_id].joint_coeffs, s.joint_coeffs)
+                       and np.allclose(by_id[s.subject_id].height_coeffs, s.height_coeffs) for s in subjects)
+            if not same:
+                raise ConfigError(f"--reference {args.reference} differs from the reference {run_dir} was trained on "
+                                  f"({ref_path}); use another --run-dir for a new run")
+    else:
+        cfg = build_config(args.config, overrides)
+        ref_path = pathlib.Path(args.reference) if args.reference else default_reference_path()
+        subjects = load_references(ref_path, list(cfg.run.subjects) or None)
+
+    budget = Budget(
+        total_env_steps=cfg.run.total_env_steps, max_episodes=cfg.run.max_episodes, stop_return=cfg.run.stop_return,
+        window=cfg.ddpg.return_window, minutes=cfg.run.minutes if args.minutes is None else args.minutes,
+    )
+    fingerprint = config_fingerprint(cfg)
+    ckpt_meta = None
+    if resume and existing_epoch is not None:
+        ck = Checkpointer(run_dir, cfg.run.keep_checkpoints, cfg.run.checkpoint_buffer)
+        import orbax.checkpoint as ocp
+
+        ckpt_meta = ck.manager.restore(existing_epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        if ckpt_meta.get("fingerprint") != fingerprint:
+            raise CheckpointError(
+                f"{run_dir}/checkpoints/{existing_epoch} was saved under another config (fingerprint "
+                f"{ckpt_meta.get('fingerprint')} != {fingerprint}: config.json edited?); not resuming"
+            )
+        done = stop_reason(budget, int(ckpt_meta["env_steps"]), ckpt_meta.get("episodes", [0]),
+                           [np.nan if x is None else x for x in ckpt_meta.get("episode_return", [None])])
+        if done:
+            print(f"{run_dir}: training is finished ({done}; epoch {ckpt_meta['epoch']}, {ckpt_meta['env_steps']} env steps). "
+                  f"Nothing to do; evaluate it with: gait-mjx eval --run-dir {run_dir}")
+            ck.close()
+            return 0
+        ck.close()
+
+    t_build = time.monotonic()
+    trainer = make_trainer(cfg, subjects)
+    print(f"gait-mjx train: config {cfg.name!r}, {len(subjects)} subject(s) {[s.subject_id for s in subjects]}, "
+          f"{trainer.num_trainings} training(s) x {cfg.ddpg.num_envs} walkers, backend {jax.default_backend()}, run {run_dir}")
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, cfg_path)
+    if not resume or not (run_dir / "reference.json").is_file():
+        save_references(run_dir / "reference.json", subjects, source=str(ref_path))
+
+    ck = Checkpointer(run_dir, cfg.run.keep_checkpoints, cfg.run.checkpoint_buffer)
+    meta = {"fingerprint": fingerprint, "config_name": cfg.name, "observation_size": trainer.observation_size,
+            "action_size": trainer.action_size, "num_trainings": trainer.num_trainings,
+            "subjects": [s.subject_id for s in subjects]}
+    if ckpt_meta is not None:
+        abstract = trainer.abstract_state()
+        fresh = jax.tree.map(lambda x: jax.numpy.zeros(x.shape, x.dtype), abstract.buffer)
+        ts, _ = ck.restore(abstract, fresh_buffer=fresh)
+        start_epoch, wall0 = int(ckpt_meta["epoch"]), float(ckpt_meta.get("wall_s", 0.0))
+        print(f"resuming from epoch {start_epoch} ({ckpt_meta['env_steps']} env steps)")
+    else:
+        ts = trainer.init()
+        start_epoch, wall0 = 0, 0.0
+    print(f"compiling the training epoch (first epoch; setup {time.monotonic() - t_build:.1f} s so far) ...")
+    logger = RunLogger(run_dir, budget.total_env_steps, trainer.env_steps(ts), progress=not args.no_progress)
+    try:
+        res = train_loop(trainer, ts, ck, logger, budget, start_epoch=start_epoch, log_every=cfg.run.log_every_epochs,
+                         checkpoint_every=cfg.run.checkpoint_every_epochs, meta=meta, wall_offset_s=wall0)
+    finally:
+        logger.close()
+        ck.close()
+    state = "finished" if res.finished else "stopped"
+    r = res.last.get("_episode_return")
+    rtxt = "" if r is None else f", mean return of the last episodes {np.nanmean(np.asarray(r, dtype=float)):.1f}"
+    print(f"{state}: {res.reason} (epoch {res.epoch}, {res.env_steps} env steps{rtxt}); checkpoint in {run_dir}/checkpoints")
+    if not res.finished:
+        print(f"continue with: gait-mjx train --run-dir {run_dir} --resume")
+    return 0

@@ -1,0 +1,122 @@
+"""Training config: one frozen nested dataclass ``TrainConfig(name, ddpg, env, run)``.
+
+Named configs live in ``experiments/configs/<name>.py`` (each a ``config() -> TrainConfig`` built from
+:func:`default_train_config`); ``load_named_config(name)`` finds them and ``default_config_name()`` picks
+``gpu`` when JAX runs on a GPU, else ``cpu``. Dotted overrides (``--set ddpg.batch_size=256``) go through
+``gait_mjx.config.apply_overrides``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.util
+import json
+import pathlib
+from typing import Any
+
+from gait_mjx.agents.ddpg.config import DDPGConfig
+from gait_mjx.config import ConfigError, apply_overrides, to_dict
+from gait_mjx.envs.walker_env import WalkerEnvConfig, default_env_config
+
+CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "configs"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """What a run trains on, when it stops, and how often it logs and saves."""
+
+    subjects: tuple[str, ...] = ()  # subject ids of the reference file; () = all of them
+    mass_scales: tuple[float, ...] = (1.0,)  # link-mass scales spread over the walkers (randomisation)
+    per_subject: bool = False  # independent agents, one per subject, vmapped in one program
+    episode_seconds: float = 10.0  # the method's episode (truncation, not termination)
+    total_env_steps: int = 0  # per training; 0 = no step budget
+    max_episodes: int = 10_000  # completed episodes per training (the method: up to 10,000)
+    stop_return: float | None = None  # stop once the mean return of the last ddpg.return_window episodes exceeds it
+    minutes: float = 0.0  # wall-clock cap of one invocation (0 = none; --minutes overrides)
+    log_every_epochs: int = 1
+    checkpoint_every_epochs: int = 20
+    keep_checkpoints: int = 3
+    checkpoint_buffer: bool = True  # include the replay buffer (resume bit-exact); off for huge buffers
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    name: str = "custom"
+    ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
+    env: WalkerEnvConfig = dataclasses.field(default_factory=default_env_config)
+    run: RunConfig = dataclasses.field(default_factory=RunConfig)
+
+
+def default_train_config() -> TrainConfig:
+    return TrainConfig()
+
+
+# Keys that may differ between a checkpoint's config and the config a resumed run uses (budgets, logging).
+RESUMABLE_KEYS = (
+    "name",
+    "run.total_env_steps",
+    "run.max_episodes",
+    "run.stop_return",
+    "run.minutes",
+    "run.log_every_epochs",
+    "run.checkpoint_every_epochs",
+    "run.keep_checkpoints",
+)
+
+
+def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_differences(a: TrainConfig, b: TrainConfig) -> list[str]:
+    """Dotted keys whose values differ between ``a`` and ``b``."""
+    fa, fb = _flat(to_dict(a)), _flat(to_dict(b))
+    return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
+
+
+def incompatible_differences(stored: TrainConfig, new: TrainConfig) -> list[str]:
+    return [k for k in config_differences(stored, new) if k not in RESUMABLE_KEYS]
+
+
+def config_fingerprint(cfg: TrainConfig) -> str:
+    """A hash of everything that fixes the TrainingState's meaning (all keys but RESUMABLE_KEYS)."""
+    flat = {k: v for k, v in _flat(to_dict(cfg)).items() if k not in RESUMABLE_KEYS}
+    return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def available_configs() -> list[str]:
+    return sorted(p.stem for p in CONFIG_DIR.glob("*.py") if not p.stem.startswith("_"))
+
+
+def load_named_config(name: str) -> TrainConfig:
+    """``experiments/configs/<name>.py``'s ``config()``; ConfigError names the available ones."""
+    path = CONFIG_DIR / f"{name}.py"
+    if not name or "/" in name or not path.is_file():
+        raise ConfigError(f"unknown config name {name!r}; available: {', '.join(available_configs()) or '(none)'} (in {CONFIG_DIR})")
+    spec = importlib.util.spec_from_file_location(f"gait_mjx_experiment_config_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if not hasattr(mod, "config"):
+        raise ConfigError(f"{path}: defines no config() function")
+    cfg = mod.config()
+    if not isinstance(cfg, TrainConfig):
+        raise ConfigError(f"{path}: config() returned {type(cfg).__name__}, expected TrainConfig")
+    return dataclasses.replace(cfg, name=name)
+
+
+def default_config_name() -> str:
+    import jax
+
+    return "gpu" if jax.default_backend() == "gpu" else "cpu"
+
+
+def build_config(name: str | None, overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
+    cfg = load_named_config(name or default_config_name())
+    return apply_overrides(cfg, list(overrides))

@@ -1,0 +1,98 @@
+"""What a person watching a run sees: a tqdm bar, ``metrics.jsonl`` and TensorBoard events in the run folder."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+
+
+def _scalar(v) -> float | None:
+    a = np.asarray(v, dtype=np.float64)
+    if a.size == 0:
+        return None
+    m = float(np.nanmean(a)) if np.any(np.isfinite(a)) else float("nan")
+    return m
+
+
+def summarize(metrics: dict[str, Any]) -> tuple[dict[str, float], dict[str, list[float]]]:
+    """(means over trainings, per-training lists where there are several trainings)."""
+    means, per = {}, {}
+    for k, v in metrics.items():
+        a = np.asarray(v, dtype=np.float64)
+        means[k] = _scalar(a)
+        if a.ndim >= 1 and a.size > 1:
+            per[k] = [float(x) for x in a.reshape(-1)]
+    return means, per
+
+
+def _clean(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    return x
+
+
+class RunLogger:
+    def __init__(self, run_dir, total_env_steps: int = 0, initial_env_steps: int = 0, progress: bool = True):
+        self.run_dir = pathlib.Path(run_dir)
+        self.jsonl = open(self.run_dir / "metrics.jsonl", "a")
+        try:
+            from tensorboardX import SummaryWriter
+
+            self.tb = SummaryWriter(str(self.run_dir / "tb"))
+        except Exception:  # tensorboardX missing or broken: JSONL still has everything
+            self.tb = None
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total_env_steps or None, initial=initial_env_steps, unit="step", unit_scale=True,
+                            dynamic_ncols=True, desc="train")
+
+    def log(self, record: dict[str, Any], per_training: dict[str, list[float]] | None = None) -> None:
+        rec = dict(record)
+        if per_training:
+            rec["per_training"] = per_training
+        self.jsonl.write(json.dumps(_clean(rec)) + "\n")
+        self.jsonl.flush()
+        if self.tb is not None:
+            step = int(record.get("env_steps", 0))
+            for k, v in record.items():
+                if isinstance(v, (int, float)) and math.isfinite(float(v)) and k not in ("env_steps",):
+                    self.tb.add_scalar(k, float(v), step)
+            self.tb.flush()
+
+    def progress(self, env_steps_delta: int, record: dict[str, Any]) -> None:
+        if self.bar is None:
+            return
+
+        def f(k, fmt):
+            v = record.get(k)
+            return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
+        self.bar.set_postfix_str(
+            f"return {f('episode_return', '.1f')} | len {f('episode_length', '.0f')} | "
+            f"track {f('episode_tracking', '.4f')} | {f('env_steps_per_s', '.0f')} steps/s",
+            refresh=False,
+        )
+        self.bar.update(env_steps_delta)
+
+    def write(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.write(text)
+        else:
+            print(text)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        if self.tb is not None:
+            self.tb.close()
+        self.jsonl.close()

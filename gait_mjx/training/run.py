@@ -1,0 +1,124 @@
+"""The walker's trainer, built from a TrainConfig, and the trained policy read back from a run folder.
+
+    trainer = make_trainer(cfg, subjects)                  # DDPGTrainer over WalkerEnv
+    policy = load_trained_policy("runs/default")           # TrainedPolicy (the evaluation's entry point)
+    action = policy.act(obs)                               # deterministic, normalised, jit-able, batched
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gait_mjx.agents.ddpg.networks import make_networks
+from gait_mjx.agents.ddpg.train import DDPGTrainer
+from gait_mjx.config import load_config
+from gait_mjx.data.reference import SubjectReference, load_references
+from gait_mjx.training.config import TrainConfig
+
+HIPKNEE = (0, 1, 3, 4)  # hip_r, knee_r, hip_l, knee_l in JOINTS order
+
+
+def make_env(cfg: TrainConfig, subjects: Sequence[SubjectReference]):
+    from gait_mjx.envs.walker_env import WalkerEnv
+
+    return WalkerEnv(cfg.env, list(subjects), tuple(cfg.run.mass_scales))
+
+
+def tracking_fn(env) -> Callable:
+    """Batched State -> [num_envs] hip/knee tracking error per step: RMS over the 4 joints (rad)."""
+    from gait_mjx.envs.walker_env import walker_signals
+
+    idx = jnp.asarray(HIPKNEE)
+
+    def fn(state):
+        sig = jax.vmap(lambda s: walker_signals(env, s))(state)
+        return jnp.sqrt(jnp.mean(jnp.square(sig["q"][:, idx] - sig["q_ref"][:, idx]), axis=-1))
+
+    return fn
+
+
+def per_subject_randomization_fns(env, num_envs: int) -> list[Callable]:
+    """One randomization_fn per subject: walker i of training s gets combination (s, mass scale i % M)."""
+    n_scales = len(env.mass_scales)
+    fns = []
+    for s in range(len(env.subjects)):
+        combos = [env.combination_sys(s * n_scales + (i % n_scales)) for i in range(num_envs)]
+        sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *combos)
+        in_axes = jax.tree.map(lambda _: 0, sys_v)
+        fns.append(lambda _sys, sv=sys_v, ax=in_axes: (sv, ax))
+    return fns
+
+
+def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=None) -> DDPGTrainer:
+    env = make_env(cfg, subjects) if env is None else env
+    n = cfg.ddpg.num_envs
+    if cfg.run.per_subject and len(subjects) > 1:
+        fns = per_subject_randomization_fns(env, n)
+    else:
+        fns = env.randomization_fn(n)
+    episode_length = int(round(cfg.run.episode_seconds / env.dt))
+    return DDPGTrainer(env, cfg.ddpg, episode_length, randomization_fns=fns, track_fn=tracking_fn(env))
+
+
+@dataclasses.dataclass
+class TrainedPolicy:
+    """A trained deterministic actor. ``act(obs [..., observation_size]) -> action [..., action_size]`` in
+    [-1, 1] with the training's observation normalisation applied; jit-able, works on batches.
+
+    Per-subject runs (``per_subject``) hold one actor per subject: ``act`` then maps obs [T, ..., obs] with
+    training t = subjects[t] on its first axis, and ``subject_act(t)`` gives subject t's actor alone."""
+
+    config: TrainConfig
+    env_config: object
+    subjects: list[SubjectReference]
+    observation_size: int
+    action_size: int
+    act: Callable[[jax.Array], jax.Array]
+    per_subject: bool
+    epoch: int
+    env_steps: int
+    run_dir: pathlib.Path
+    subject_act: Callable[[int], Callable[[jax.Array], jax.Array]] | None = None
+
+
+def load_trained_policy(run_dir) -> TrainedPolicy:
+    from gait_mjx.training.checkpoint import restore_policy
+
+    run_dir = pathlib.Path(run_dir)
+    cfg = load_config(TrainConfig, run_dir / "config.json")
+    subjects = load_references(run_dir / "reference.json")
+    actor_params, stats, meta = restore_policy(run_dir)
+    obs_size, act_size = int(meta["observation_size"]), int(meta["action_size"])
+    nets = make_networks(obs_size, act_size, cfg.ddpg.actor_hidden, cfg.ddpg.critic_hidden, cfg.ddpg.actor_last_layer_scale)
+    use_norm = cfg.ddpg.normalize_observations
+    per_subject = int(meta.get("num_trainings", 1)) > 1
+
+    def one(params, st, obs):
+        return nets.actor_apply(st if use_norm else None, params, obs)
+
+    if per_subject:
+        def act(obs):
+            return jax.vmap(one)(actor_params, stats, obs)
+
+        def subject_act(t: int):
+            p = jax.tree.map(lambda x: x[t], actor_params)
+            st = jax.tree.map(lambda x: x[t], stats)
+            return lambda obs: one(p, st, obs)
+    else:
+        def act(obs):
+            return one(actor_params, stats, obs)
+
+        subject_act = None
+
+    return TrainedPolicy(
+        config=cfg, env_config=cfg.env, subjects=subjects, observation_size=obs_size, action_size=act_size,
+        act=act, per_subject=per_subject, epoch=int(meta["epoch"]), env_steps=int(meta["env_steps"]),
+        run_dir=run_dir, subject_act=subject_act,
+    )
