@@ -92,6 +92,8 @@ def subject_folders(source: pathlib.Path, subjects: Sequence[str] | None = None)
     if not source.is_dir():
         raise DataError(f"{source}: no such data folder (expected one folder per subject holding trial files)")
     found = {p.name: p for p in sorted(source.iterdir()) if p.is_dir()}
+    if not found and trial_files(source):  # a folder of one subject's trials
+        found = {source.name: source}
     if subjects:
         missing = [s for s in subjects if s not in found]
         if missing:
@@ -314,7 +316,7 @@ def build_references(source: str | pathlib.Path, subjects: Sequence[str] | None 
                      mm: MarkerMap | None = None, log=None) -> list[SubjectReference]:
     source = pathlib.Path(source)
     folders = subject_folders(source, subjects)
-    anthro = read_anthropometrics(source)
+    anthro = read_anthropometrics(source) or read_anthropometrics(source.parent)
     mm = mm or load_marker_map()
     data = []
     for sid, folder in folders.items():

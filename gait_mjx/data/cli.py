@@ -23,7 +23,7 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="data_command", required=True)
 
     b = sub.add_parser("build", help="build reference gaits from motion-capture trials")
-    b.add_argument("--source", required=True, help="data folder: one folder per subject (or trial files with --files)")
+    b.add_argument("--source", required=True, help="data folder: one folder per subject, or one subject's folder of trials")
     b.add_argument("--subjects", nargs="*", default=None, help="subject folder names (default: all)")
     b.add_argument("--files", nargs="*", default=None, help="trial files of ONE subject (instead of subject folders)")
     b.add_argument("--subject-id", default=None, help="subject id for --files")
@@ -87,7 +87,7 @@ def _build(args) -> int:
         refs = build.fit_all(data, cfg)
     else:
         folders = build.subject_folders(src, args.subjects)
-        anthro = build.read_anthropometrics(src)
+        anthro = build.read_anthropometrics(src) or build.read_anthropometrics(src.parent)
         data = []
         for sid, folder in folders.items():
             a = anthro.get(sid)

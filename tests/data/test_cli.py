@@ -58,3 +58,14 @@ def test_bad_input_is_one_line(tmp_path, capsys):
     assert "no subject folders" in capsys.readouterr().err
     assert main(["data", "show", str(tmp_path / "missing.json")]) == 2
     assert "no such reference file" in capsys.readouterr().err
+
+
+def test_build_from_one_subject_folder(source, tmp_path):
+    import shutil
+
+    sub = tmp_path / "2014019"
+    shutil.copytree(source / "2014019", sub)
+    out = tmp_path / "r.json"
+    assert main(["data", "build", "--source", str(sub), "--height", "1.76", "--mass", "73.8", "--out", str(out)]) == 0
+    (r,) = load_references(out)
+    assert r.subject_id == "2014019" and r.height_m == 1.76 and "fast" in r.characteristics
