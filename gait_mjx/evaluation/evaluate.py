@@ -190,15 +190,20 @@ def evaluate(
 
     from gait_mjx.envs.walker_env import WalkerEnv
 
+    trained_set = set(trained_ids)
     rollouts: list[Rollout] = []
     for group in _groups_by_harmonics(subjects):
         env = WalkerEnv(env_cfg, group, scales)
         _check_compatible(env, policy)
+        # trained subjects at every mass scale (robustness); held-out subjects at the nominal one
+        combos = [c for c, (si, k) in enumerate(env.combinations)
+                  if k == NOMINAL or group[si].subject_id in trained_set or not trained_set]
         steps = n_steps or rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
-        log(f"eval: {len(group)} subject(s) x {len(scales)} mass scale(s) x 2 controllers = "
-            f"{2 * env.n_combinations} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
+        log(f"eval: {len(group)} subject(s), {len(combos)} subject x mass-scale combinations x 2 controllers = "
+            f"{2 * len(combos)} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
         t0 = time.time()
-        rollouts.append(run_rollouts(env, None, steps, controllers=("policy", "pd"), act_factory=policy_act_factory(policy)))
+        rollouts.append(run_rollouts(env, None, steps, controllers=("policy", "pd"), act_factory=policy_act_factory(policy),
+                                     combinations=combos))
         log(f"eval: rollouts done in {time.time() - t0:.1f} s")
 
     records: dict[tuple[str, float, str], Record] = {}
@@ -366,6 +371,8 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
         return out
     for s in subjects:
         sid = s.subject_id
+        if not all((sid, k, "policy") in records for k in scales):
+            continue  # a held-out subject, run at the nominal scale only
         out["subjects"][sid] = {}
         for ctrl in ("policy", "pd"):
             nominal = records[(sid, NOMINAL, ctrl)].metrics

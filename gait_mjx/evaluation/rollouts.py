@@ -121,12 +121,15 @@ def run_rollouts(
     seeds: Sequence[int] = (0,),
     record_qpos: bool = True,
     act_factory: Callable[[list[str]], Callable] | None = None,
+    combinations: Sequence[int] | None = None,
 ) -> Rollout:
     """Run every env combination under each controller (and gain set, and seed) for ``n_steps`` steps.
 
     ``act_fn(obs [B, obs_size]) -> action [B, act_size]`` (jit-able; None = zero action everywhere).
     ``gains``: list of (kp [n_act], kd [n_act]) arrays; None = the env's own.
     ``seeds``: reset keys (only matter with a noisy reset).
+    ``combinations``: env combination indices (subject-major over subjects x mass scales) to run; None =
+    all, through ``env.randomization_fn``.
     ``act_factory(slot_subject_ids) -> act_fn``: instead of ``act_fn``, for policies that act per subject
     (one actor per subject); it gets the subject id of every slot.
     """
@@ -143,21 +146,29 @@ def run_rollouts(
         raise RolloutError("controller 'policy' needs an act_fn")
     if gains is not None and not supports_gain_vmap(env):
         raise RolloutError("this env does not expose its PD gains for vmapping; run one env per gain set")
-    n = env.n_combinations
+    base = list(range(env.n_combinations)) if combinations is None else [int(c) for c in combinations]
+    if not base or any(not (0 <= c < env.n_combinations) for c in base):
+        raise RolloutError(f"combinations {combinations!r} must index the env's {env.n_combinations} subject x mass-scale combinations")
+    n = len(base)
     C = len(controllers)
     G = 1 if gains is None else len(gains)
     S = len(seeds)
     N = n * C * G * S
     slot = np.arange(N)
-    comb = slot % n
+    comb = np.asarray(base)[slot % n]
     ctrl = (slot // n) % C
     gidx = (slot // (n * C)) % G
     sidx = slot // (n * C * G)
-    fn = env.randomization_fn(N)
-    if fn is None:
-        sys_v, in_axes = env.sys, None
-    else:
-        sys_v, in_axes = fn(env.sys)
+    if combinations is None:  # the env's own batching (slot i -> combination i % n)
+        fn = env.randomization_fn(N)
+        if fn is None:
+            sys_v, in_axes = env.sys, None
+        else:
+            sys_v, in_axes = fn(env.sys)
+    else:  # an explicit list of combinations: stack their systems slot by slot
+        per = [env.combination_sys(int(c)) for c in comb]
+        sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
+        in_axes = jax.tree.map(lambda _: 0, sys_v)
     mask = jnp.asarray([1.0 if controllers[c] == "policy" else 0.0 for c in ctrl], jnp.float32)[:, None]
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(int(seeds[s])), int(k)) for s, k in zip(sidx, comb)])
     if gains is None:

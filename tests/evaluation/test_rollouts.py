@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -21,12 +22,13 @@ def env():
 @pytest.fixture(scope="module")
 def rollout(env):
     act = RO.random_policy(env.observation_size, env.action_size, seed=3, scale=3.0)
-    return RO.run_rollouts(env, act, STEPS)
+    # explicit combinations, in reverse order (evaluate's path); the slow tests cover randomization_fn's
+    return RO.run_rollouts(env, act, STEPS, combinations=[1, 0])
 
 
 def test_slots_cover_subjects_scales_controllers(rollout):
-    keys = {(s["subject_id"], s["mass_scale"], s["controller"]) for s in rollout.slots}
-    assert keys == {("syn", k, c) for k in (0.95, 1.0) for c in ("policy", "pd")}
+    keys = [(s["subject_id"], s["mass_scale"], s["controller"]) for s in rollout.slots]
+    assert keys == [("syn", 1.0, "policy"), ("syn", 0.95, "policy"), ("syn", 1.0, "pd"), ("syn", 0.95, "pd")]
     assert rollout.signals["q"].shape == (4, STEPS, 7)
     assert rollout.signals["torque_nm"].shape == (4, STEPS, 4)
     assert rollout.signals["qpos"].shape[:2] == (4, STEPS)
@@ -130,3 +132,27 @@ def test_report_schema_on_a_small_rollout(rollout, env, tmp_path):
         assert m["falls"] in (0, 1) and m["record"]["duration_s"] > 0
         assert m["record"]["rmse_rad"]["hip"] >= 0
     assert "## Robustness" in md.read_text()
+
+
+@pytest.mark.slow
+def test_evaluate_end_to_end_writes_report_figures_and_video(tmp_path):
+    """evaluate() with a zero-action policy (= PD) and a random one: report, metrics.json, PNGs, video or its message."""
+    import json
+
+    from gait_mjx.data.reference import save_references
+    from gait_mjx.evaluation import evaluate as E
+    from gait_mjx.evaluation.metrics import CycleConfig
+    from gait_mjx.evaluation.report import check_schema
+
+    subs = [synthetic_reference("a"), synthetic_reference("h", height_m=1.6, mass_kg=60.0, stride_time_s=1.0)]
+    cfg = default_env_config()
+    pol = E.SimplePolicy(act=RO.random_policy(34, 4, seed=0), observation_size=34, env_config=cfg, subjects=subs[:1])
+    res = E.evaluate(pol, subs, ["a"], mass_scales=(0.95, 1.0, 1.05), cycles=CycleConfig(transient_cycles=0, keep_cycles=1),
+                     out_dir=tmp_path, n_steps=150, video=1)
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert check_schema(doc) == []
+    assert set(doc["robustness"]["subjects"]) == {"a"}  # held-out subject only at the nominal scale
+    assert doc["generalisation"]["heldout_subjects"] == ["h"]
+    for p in doc["figures"]["subjects"]["a"].values():
+        assert (tmp_path / p).is_file() or pathlib.Path(p).is_file()
+    assert doc["video"]["message"]
