@@ -302,7 +302,9 @@ def assemble(
                     f"{sid} / {ctrl}: {m['cycles']['kept']} of {cycles.keep_cycles} stable cycles ({why}); its numbers "
                     f"are over the cycles found" + ("" if m["cycles"]["kept"] else " - none, so no tracking numbers")
                 )
-    results["overall"] = _overall(results["subjects"])
+    trained_entries = {k: v for k, v in results["subjects"].items() if v["trained_on"]}
+    results["overall"] = _overall(trained_entries or results["subjects"])
+    results["overall"]["subjects"] = sorted(trained_entries or results["subjects"])
     results["robustness"] = _robustness(records, subjects, scales)
     results["generalisation"] = {
         "trained_subjects": sorted(trained_ids),
@@ -414,6 +416,8 @@ def _figures(results, records, by_id, out_dir: pathlib.Path, run_dir, log) -> di
         title = f"subject {sid}:"
         f = {}
         f["joints"] = str(plots.joint_tracking(recs, dt, fig_dir / f"{sid}_joints.png", title, kept))
+        f["cycles"] = str(plots.cycle_overlay(recs, dt, fig_dir / f"{sid}_cycles.png",
+                                              {c: entry[c]["cycles"]["kept_ranges_s"] for c in ("policy", "pd")}, title))
         f["errors"] = str(plots.tracking_error(recs, dt, fig_dir / f"{sid}_errors.png", title))
         f["torques"] = str(plots.torques(recs, dt, fig_dir / f"{sid}_torques.png", title, kept))
         f["limit_cycles"] = str(plots.limit_cycles(recs, dt, fig_dir / f"{sid}_limit_cycles.png", kept, title))

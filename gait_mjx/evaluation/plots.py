@@ -201,6 +201,59 @@ def limit_cycles(
     return _save(fig, path)
 
 
+def _normalise_cycles(x: np.ndarray, ranges_s, dt: float, n: int = 101) -> np.ndarray:
+    """Each cycle [a, b) of ``x`` [T] resampled to ``n`` points over 0..100 % -> [n_cycles, n]."""
+    out = []
+    for a_s, b_s in ranges_s:
+        a, b = int(round(a_s / dt)), int(round(b_s / dt))
+        if b - a < 3:
+            continue
+        seg = x[a : b + 1] if b < len(x) else x[a:b]
+        u = np.linspace(0.0, 1.0, len(seg))
+        out.append(np.interp(np.linspace(0.0, 1.0, n), u, seg))
+    return np.asarray(out)
+
+
+def cycle_overlay(
+    records: Mapping[str, Mapping[str, np.ndarray]],
+    dt: float,
+    path: pathlib.Path,
+    kept_ranges_s: Mapping[str, Sequence[Sequence[float]]],
+    title: str = "",
+) -> pathlib.Path:
+    """Angles over the gait cycle (0..100 % from right foot strike): mean +- sd of each controller's kept
+    cycles (its own strikes) and the reference over the same cycles."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
+    pct = np.linspace(0, 100, 101)
+    for col, name in enumerate(TRACKED):
+        j = JOINTS.index(name)
+        ax = axes[col]
+        drew_ref = False
+        for ctrl, rec in records.items():
+            rng = kept_ranges_s.get(ctrl) or []
+            cyc = _normalise_cycles(np.degrees(rec["q"][:, j]), rng, dt)
+            if cyc.size == 0:
+                continue
+            if not drew_ref:
+                ref = _normalise_cycles(np.degrees(rec["q_ref"][:, j]), rng, dt)
+                ax.plot(pct, ref.mean(0), color=COLORS["reference"], ls="--", lw=1.6, label="reference")
+                drew_ref = True
+            m, sd = cyc.mean(0), cyc.std(0)
+            ax.plot(pct, m, color=COLORS.get(ctrl), lw=1.2, label=f"{LABELS.get(ctrl, ctrl)} ({len(cyc)} cycles)")
+            ax.fill_between(pct, m - sd, m + sd, color=COLORS.get(ctrl), alpha=0.2, lw=0)
+        ax.set_title(name)
+        ax.set_xlabel("gait cycle (%, from right foot strike)")
+        ax.grid(alpha=0.3)
+        if not drew_ref:
+            ax.text(0.5, 0.5, "no stable cycles", transform=ax.transAxes, ha="center", va="center", color="0.4")
+    axes[0].set_ylabel("angle (deg)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{title} joint angles over the kept gait cycles (mean ± sd)".strip())
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def heights(
     records: Mapping[str, Mapping[str, np.ndarray]],
     dt: float,

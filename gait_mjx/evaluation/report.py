@@ -83,6 +83,10 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     ov = results.get("overall", {})
     L.append("## The method's numbers beside ours")
     L.append("")
+    L.append(f"Ours: over the subjects {', '.join(ov.get('subjects') or [])} (the policy's training subjects when evaluated; "
+             "held-out subjects are in the generalisation section). The article's ± is over its stable cycles; ours "
+             "over subjects here, over cycles in the per-subject table.")
+    L.append("")
     L.append("| quantity | method (article) | ours: PD + DDPG | ours: PD only |")
     L.append("|---|---|---|---|")
     for j in ("hip", "knee"):
@@ -162,6 +166,28 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("Settling time: from the start of the rollout until the absolute error stays below the threshold for the rest of the record (– = never).")
     L.append("")
+    # ---- generalisation
+    gen = results.get("generalisation") or {}
+    if gen.get("heldout_subjects"):
+        L.append("## Generalisation: subjects the policy did not train on")
+        L.append("")
+        L.append(f"Trained on: {', '.join(gen.get('trained_subjects') or []) or '–'}; held out: {', '.join(gen['heldout_subjects'])}.")
+        L.append("")
+        L.append("| subjects | controller | hip RMSE (rad) | knee RMSE (rad) | falls | reduction vs PD hip / knee |")
+        L.append("|---|---|---|---|---|---|")
+        for label, key in (("trained", "trained_overall"), ("held out", "heldout_overall")):
+            o = gen.get(key) or {}
+            for ctrl in ("policy", "pd"):
+                oc = o.get(ctrl) or {}
+                red = o.get("reduction_pct") or {}
+                L.append(
+                    f"| {label} ({oc.get('n', 0)}) | {ctrl} | {_ms((oc.get('rmse_rad') or {}).get('hip'), 4)} | "
+                    f"{_ms((oc.get('rmse_rad') or {}).get('knee'), 4)} | {oc.get('falls', '–')} | "
+                    + (f"{_pct(red.get('hip'))} / {_pct(red.get('knee'))}" if ctrl == "policy" else "") + " |"
+                )
+        L.append("")
+        L.append("Mean ± sd over subjects of each subject's mean RMSE over its kept cycles (subjects without stable cycles are left out).")
+        L.append("")
     # ---- robustness
     if rob.get("subjects"):
         L.append("## Robustness to link-mass error (RMSE change against scale 1.0)")
