@@ -61,6 +61,9 @@ state.info: ``phase`` (at the next step's start), ``prev_action``, ``torque`` (N
 
 Body-weight support (``support.fraction``, 0 = off): a constant vertical force fraction * m * g applied
 (``xfrc_applied``) at the trunk's (HAT's) centre of mass, as a constant-force harness unloads a patient.
+Optionally the harness also holds the trunk upright: a pitch torque -k * pitch - c * pitch_rate
+(``support.pitch_stiffness_nm_per_rad``, ``support.pitch_damping_nms_per_rad``; 0 = off), updated
+every physics step. Both are off by default.
 """
 
 from __future__ import annotations
@@ -115,6 +118,9 @@ class ResetConfig:
 @dataclasses.dataclass(frozen=True)
 class SupportConfig:
     fraction: float = 0.0  # body-weight support, fraction of m*g carried at the trunk CoM; 0 = off
+    # harness stiffness/damping about the trunk pitch (a torque -k*pitch - c*pitch_rate on the HAT); 0 = off
+    pitch_stiffness_nm_per_rad: float = 0.0
+    pitch_damping_nms_per_rad: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,6 +143,8 @@ class WalkerEnvConfig:
         self.sim.validate()
         self.model.validate()
         self.control.validate()
+        if self.support.pitch_stiffness_nm_per_rad < 0 or self.support.pitch_damping_nms_per_rad < 0:
+            raise EnvConfigError("support.pitch_stiffness_nm_per_rad and pitch_damping_nms_per_rad must be >= 0")
         if not (0.0 <= self.support.fraction < 1.0):
             raise EnvConfigError(f"support.fraction = {self.support.fraction!r}, expected 0 <= f < 1")
         if self.episode_length_s <= 0:
@@ -227,7 +235,7 @@ class WalkerEnv(Env):
             seg = body_segments(s.height_m, s.mass_kg, where=f"subject {s.subject_id!r}")
             for k in mass_scales:
                 self.mj_models.append(
-                    build_model(seg, config.model, config.sim, mass_scale=k, name=f"walker_{s.subject_id}",
+                    build_model(seg, config.model, config.sim, mass_scale=k, name="walker",
                                 torque_limits_nm=config.control.torque_limits())
                 )
                 self.combinations.append((i, k))
@@ -439,6 +447,8 @@ class WalkerEnv(Env):
         rate = 1.0 / sys.ref.stride_time_s
         d0 = state.pipeline_state
         tau_hold = self._torque(sys, d0, phase0, action)
+        sup = cfg.support
+        harness = sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0
 
         def substep(carry, j):
             d, tau_sq = carry
@@ -447,6 +457,9 @@ class WalkerEnv(Env):
                 tau = self._torque(sys, d, ph, action)
             else:
                 tau = tau_hold
+            if harness:
+                d = d.replace(xfrc_applied=d.xfrc_applied.at[self._pelvis, 4].set(
+                    -sup.pitch_stiffness_nm_per_rad * d.qpos[2] - sup.pitch_damping_nms_per_rad * d.qvel[2]))
             d = mjx.step(m, d.replace(ctrl=tau))
             return (d, tau_sq + jnp.square(tau)), tau
 

@@ -1,0 +1,112 @@
+"""The same walker stepped by MuJoCo's C engine (CPU, float64): evaluation, rendering, cross-checks.
+
+``CWalker(env, combination=0)`` holds the ``MjModel`` that ``WalkerEnv`` built for one subject x
+mass-scale combination (identical options: timestep, solver, iterations, contacts), an ``MjData``, and
+the env's control law in NumPy, so that
+
+* ``set_state(state)`` copies an (unbatched) MJX env state (qpos, qvel, body-weight support force);
+* ``step_torque(tau)`` advances one physics step with the actuator torques ``tau`` (N*m);
+* ``control_step(action)`` advances one control step exactly as ``WalkerEnv.step`` does (PD on the
+  reference at each physics sub-step, + residual_scale * action, clipped), returning the last torque;
+* ``rollout_torques(tau[T, n_act])`` open-loop physics steps, returning qpos/qvel after each step.
+
+``mjx_rollout_torques(env, state, taus)`` is the MJX counterpart (one jitted scan), used by the
+agreement test (tests/envs/test_mujoco_c.py) and by experiments/bench_env.py.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from gait_mjx.envs.walker_env import WalkerEnv
+
+
+def _fourier_np(coeffs: np.ndarray, phase: float) -> tuple[np.ndarray, np.ndarray]:
+    h = (coeffs.shape[-1] - 1) // 2
+    w = 2.0 * np.pi * np.arange(1, h + 1)
+    c, s = np.cos(w * phase), np.sin(w * phase)
+    a, b = coeffs[..., 1 : h + 1], coeffs[..., h + 1 :]
+    f = coeffs[..., 0] + np.sum(a * c + b * s, -1)
+    df = np.sum(w * (-a * s + b * c), -1)
+    return f, df
+
+
+class CWalker:
+    """One walker in MuJoCo C with the env's control law (see the module docstring)."""
+
+    def __init__(self, env: WalkerEnv, combination: int = 0):
+        self.env = env
+        self.combination = int(combination)
+        self.model: mujoco.MjModel = env.mj_models[self.combination]
+        self.data = mujoco.MjData(self.model)
+        subj, _ = env.combinations[self.combination]
+        ref = env.subjects[subj]
+        self._coeffs = np.asarray(ref.joint_coeffs, np.float64)
+        self._stride = float(ref.stride_time_s)
+        self._kp, self._kd, self._lim = (np.asarray(x, np.float64) for x in (env._kp, env._kd, env._limit))
+        self.phase = 0.0
+
+    def set_state(self, state) -> None:
+        """Copy an unbatched MJX env state (qpos, qvel, applied forces, phase)."""
+        d = state.pipeline_state
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = np.asarray(d.qpos, np.float64)
+        self.data.qvel[:] = np.asarray(d.qvel, np.float64)
+        self.data.xfrc_applied[:] = np.asarray(d.xfrc_applied, np.float64)
+        self.phase = float(state.info["phase"])
+        mujoco.mj_forward(self.model, self.data)
+
+    def step_torque(self, tau: np.ndarray) -> None:
+        self.data.ctrl[:] = tau
+        mujoco.mj_step(self.model, self.data)
+
+    def _pd(self, phase: float, action: np.ndarray) -> np.ndarray:
+        q, dq = _fourier_np(self._coeffs, phase)
+        dq = dq / self._stride
+        aq, ar = self.env._act_q, self.env._act_ref
+        tau = self._kp * (q[ar] - self.data.qpos[aq]) + self._kd * (dq[ar] - self.data.qvel[aq])
+        if self.env.config.control.gravity_compensation:
+            m, d = self.model, self.data
+            b, j = self.env._act_body, self.env._act_jnt
+            moment = np.cross(d.subtree_com[b] - d.xanchor[j], m.body_subtreemass[b][:, None] * m.opt.gravity[None, :])
+            tau = tau - np.sum(moment * d.xaxis[j], -1)
+        tau = tau + self.env.config.control.residual_scale_nm * np.clip(action, -1.0, 1.0)
+        return np.clip(tau, -self._lim, self._lim)
+
+    def control_step(self, action: np.ndarray) -> np.ndarray:
+        """One control step of the env's law (PD at each physics sub-step unless configured otherwise)."""
+        env = self.env
+        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        rate = 1.0 / self._stride
+        tau = self._pd(self.phase, action)
+        for j in range(env._substeps):
+            if env.config.control.pd_at_physics_rate:
+                tau = self._pd((self.phase + j * env._phys_dt * rate) % 1.0, action)
+            self.step_torque(tau)
+        self.phase = (self.phase + env.dt * rate) % 1.0
+        return tau
+
+    def rollout_torques(self, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Open-loop physics steps with ``taus`` [T, n_act]; qpos and qvel after each step ([T, nq])."""
+        qs, vs = [], []
+        for tau in np.asarray(taus, np.float64):
+            self.step_torque(tau)
+            qs.append(self.data.qpos.copy())
+            vs.append(self.data.qvel.copy())
+        return np.array(qs), np.array(vs)
+
+
+def mjx_rollout_torques(env: WalkerEnv, state, taus: jax.Array, sys=None) -> tuple[jax.Array, jax.Array]:
+    """MJX physics steps from an unbatched env ``state`` with torques ``taus`` [T, n_act]: (qpos, qvel) [T, nq]."""
+    m = (env.sys if sys is None else sys).model
+
+    def body(d, tau):
+        d = mjx.step(m, d.replace(ctrl=tau))
+        return d, (d.qpos, d.qvel)
+
+    _, (qs, vs) = jax.lax.scan(body, state.pipeline_state, jnp.asarray(taus, jnp.float32))
+    return qs, vs
