@@ -82,13 +82,19 @@ def _eval(args) -> int:
 def _print_summary(results) -> None:
     from gait_mjx.evaluation.report import _ms, _pct
 
-    print("subject      controller  hip RMSE (rad)      knee RMSE (rad)     fell   reduction hip/knee")
+    from gait_mjx.evaluation.report import _f
+
+    print("RMSE over the kept stable cycles (mean ± sd over cycles); 'record' = over the whole usable record")
+    print("subject    controller  cycles  hip RMSE (rad)     knee RMSE (rad)    record hip/knee   walked  fell  reduction hip/knee")
     for sid, e in results["subjects"].items():
         for ctrl in ("policy", "pd"):
             m = e[ctrl]
             r = m.get("rmse_rad") or {}
+            rec = m.get("record") or {}
+            rr = rec.get("rmse_rad") or {}
             red = e["comparison"]["rmse_reduction_pct"] if ctrl == "policy" else {}
-            print(f"{sid:12s} {ctrl:10s}  {_ms(r.get('hip'), 4):18s}  {_ms(r.get('knee'), 4):18s}  {'yes' if m['fell'] else 'no ':5s}"
+            print(f"{sid:10s} {ctrl:10s}  {m['cycles']['kept']:6d}  {_ms(r.get('hip'), 4):17s}  {_ms(r.get('knee'), 4):17s}  "
+                  f"{_f(rr.get('hip'), 3):>6s}/{_f(rr.get('knee'), 3):6s}   {_f(rec.get('duration_s'), 1):>5s}s  {'yes' if m['fell'] else 'no ':4s}"
                   + (f"  {_pct(red.get('hip'))} / {_pct(red.get('knee'))}" if red else ""))
 
 

@@ -248,7 +248,8 @@ def cycle_overlay(
         if not drew_ref:
             ax.text(0.5, 0.5, "no stable cycles", transform=ax.transAxes, ha="center", va="center", color="0.4")
     axes[0].set_ylabel("angle (deg)")
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[1]:
+        axes[0].legend(fontsize=7)
     fig.suptitle(f"{title} joint angles over the kept gait cycles (mean ± sd)".strip())
     fig.tight_layout()
     return _save(fig, path)
@@ -290,28 +291,53 @@ def heights(
 def rmse_comparison(summary: Mapping[str, Any], path: pathlib.Path) -> pathlib.Path:
     """Bar chart: per-subject hip and knee RMSE (mean +- sd over cycles), policy vs PD, method's value as a line.
 
-    ``summary``: {subject_id: {controller: {"rmse_rad": {"hip": [m, s], "knee": [m, s]}}}}.
+    ``summary``: {subject_id: {controller: metrics}} with ``rmse_rad`` {"hip": [m, s], ...} over the kept
+    cycles; a walker without stable cycles gets its whole-record RMSE (``record.rmse_rad``), hatched.
     """
     plt = _plt()
     sids = list(summary)
-    fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * len(sids) + 4), 3.8), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * len(sids) + 4), 4.0), sharey=True)
     x = np.arange(len(sids))
     w = 0.38
+    any_record = False
+    top = 0.0
     for ax, joint in zip(axes, ("hip", "knee")):
         for k, ctrl in enumerate(("policy", "pd")):
-            vals = [(summary[s].get(ctrl) or {}).get("rmse_rad") or {} for s in sids]
-            m = [v.get(joint, [np.nan, 0])[0] if v else np.nan for v in vals]
-            sd = [v.get(joint, [np.nan, 0])[1] if v else 0 for v in vals]
-            ax.bar(x + (k - 0.5) * w, m, w, yerr=sd, capsize=3, color=COLORS[ctrl], label=LABELS[ctrl])
+            for i, sid in enumerate(sids):
+                m = summary[sid].get(ctrl) or {}
+                v = (m.get("rmse_rad") or {}).get(joint)
+                hatch = None
+                if v is None:
+                    rv = ((m.get("record") or {}).get("rmse_rad") or {}).get(joint)
+                    if rv is None:
+                        continue
+                    v, hatch = [rv, 0.0], "//"
+                    any_record = True
+                top = max(top, v[0] + v[1])
+                ax.bar(x[i] + (k - 0.5) * w, v[0], w, yerr=v[1] if v[1] else None, capsize=3, color=COLORS[ctrl],
+                       alpha=0.45 if hatch else 1.0, hatch=hatch, edgecolor="0.2" if hatch else None,
+                       label=LABELS[ctrl] if i == 0 else None)
+                if m.get("fell"):
+                    ax.annotate("fell", (x[i] + (k - 0.5) * w, v[0]), ha="center", va="bottom", fontsize=7, color="tab:red")
         mm, ms = METHOD["rmse_rad"][joint]
         ax.axhspan(mm - ms, mm + ms, color="tab:red", alpha=0.15, lw=0)
         ax.axhline(mm, color="tab:red", lw=1.2, label=f"method {mm}±{ms} rad")
         ax.set_xticks(x, sids, rotation=30, ha="right")
+        ax.set_xlim(-0.7, len(sids) - 0.3)
         ax.set_title(f"{joint} RMSE (legs averaged)")
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylabel("RMSE over stable cycles (rad)")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    top = max(top, max(m + s_ for m, s_ in METHOD["rmse_rad"].values()))
+    axes[0].set_ylim(0, 1.12 * top)
+    axes[0].set_ylabel("RMSE over the stable cycles (rad)")
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    proxies = [Patch(color=COLORS["policy"], label=LABELS["policy"]), Patch(color=COLORS["pd"], label=LABELS["pd"]),
+               Line2D([], [], color="tab:red", lw=1.2, label="method (article): mean, band ± sd")]
+    fig.legend(handles=proxies, loc="lower center", ncol=3, fontsize=8, bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    if any_record:
+        fig.text(0.5, -0.06, "hatched: no stable cycles (a fall) - RMSE over the whole record before the fall", ha="center", fontsize=8)
     return _save(fig, path)
 
 
@@ -332,17 +358,21 @@ def robustness(rob: Mapping[str, Any], path: pathlib.Path) -> pathlib.Path:
                         ls="-" if ctrl == "policy" else ":", label=f"{sid} {ctrl}")
                 fell = [float(s) for s in sc if by_scale[s].get("fell")]
                 if fell:
-                    ax.plot(fell, [0] * len(fell), "x", color="tab:red", ms=8)
+                    ax.plot(fell, [0] * len(fell), "x", color="tab:red", ms=8, label="fell (no RMSE change)")
         lim = METHOD["mass_robustness_max_increase_pct"][joint]
-        ax.axhline(lim, color="tab:red", lw=1.2, ls="--", label=f"method: < +{lim:g} %")
+        ax.axhline(lim, color="tab:red", lw=1.2, ls="--", label="method's bound at ±5 % mass")
+        ax.annotate(f"method: < +{lim:g} %", xy=(0.01, lim), xycoords=("axes fraction", "data"), va="bottom", fontsize=8, color="tab:red")
         ax.axvspan(0.95, 1.05, color="0.5", alpha=0.1, lw=0)
         ax.set_title(f"{joint} RMSE change vs link-mass scale")
         ax.set_xlabel("link-mass scale")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("RMSE change against scale 1.0 (%)")
     h, l = axes[0].get_legend_handles_labels()
-    if len(l) <= 12:
-        axes[0].legend(fontsize=7)
+    seen = {}
+    for hh, ll in zip(h, l):
+        seen.setdefault(ll, hh)
+    if len(seen) <= 16:
+        fig.legend(list(seen.values()), list(seen), loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
 

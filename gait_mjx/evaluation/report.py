@@ -143,6 +143,29 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("Reduction = 100 · (1 − policy / PD): positive means the policy's value is lower.")
     L.append("")
+    # ---- whole usable record (comparable when walkers fall before the stable cycles)
+    L.append("## Whole record (from the start to the end or the fall, transient included)")
+    L.append("")
+    L.append("| subject | controller | walked (s) | fell | hip RMSE (rad) | knee RMSE (rad) | hip torque (N·m) | knee torque (N·m) | torque-rate RMS (N·m/s) |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for sid, s in subj.items():
+        for ctrl in ("policy", "pd"):
+            m = s.get(ctrl)
+            if m is None:
+                continue
+            rec = m.get("record") or {}
+            rr = rec.get("rmse_rad") or {}
+            tq = rec.get("torque_range_nm") or {}
+
+            def span(keys):
+                ks = [k for k in keys if k in tq]
+                return [min(tq[k][0] for k in ks), max(tq[k][1] for k in ks)] if ks else None
+
+            L.append(
+                f"| {sid} | {ctrl} | {_f(rec.get('duration_s'), 2)} | {'yes' if m.get('fell') else 'no'} | {_f(rr.get('hip'), 4)} | "
+                f"{_f(rr.get('knee'), 4)} | {_rng(span(('hip_r', 'hip_l')))} | {_rng(span(('knee_r', 'knee_l')))} | {_f(rec.get('torque_rate_rms'), 1)} |"
+            )
+    L.append("")
     # ---- per-leg, torque ranges, settling
     L.append("## Per leg, torques and settling")
     L.append("")
