@@ -180,8 +180,10 @@ def limit_cycles(
     if kept_ranges_s:
         a = int(round(kept_ranges_s[0][0] / dt))
         b = int(round(kept_ranges_s[-1][1] / dt))
-    else:  # no stable cycles: show the second half of what exists
-        a, b = len(first["q"]) // 2, len(first["q"])
+        window = "over the kept stable cycles"
+    else:  # no stable cycles: everything before the falls
+        a, b = 0, _ref_len(records)
+        window = "over the whole record before the fall (no stable cycles)"
     for k, name in enumerate(joints):
         ax = axes[k // ncol, k % ncol]
         j = JOINTS.index(name)
@@ -196,7 +198,7 @@ def limit_cycles(
     for k in range(len(joints), nrow * ncol):
         axes[k // ncol, k % ncol].axis("off")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{title} limit cycles over the kept stable cycles".strip())
+    fig.suptitle(f"{title} limit cycles {window}".strip())
     fig.tight_layout()
     return _save(fig, path)
 
