@@ -1,22 +1,23 @@
 """Gait events (foot strike / foot off per side) from three sources.
 
 * ``labelled``: the file's events (C3D EVENT group: 'Foot Strike'/'Foot Off', context Right/Left).
-* ``force_plate_events``: vertical force |Fz| above ``threshold_n`` (default 20 N) on a plate; the
-  contact's first sample is a strike, its last an off, unless the contact touches the start/end of the
-  recording (then that event is not observed). The foot is the one whose heel-toe midpoint stays inside the
-  plate's outline for most of the contact (or the lower foot, without plate corners). Only feet that land on
-  a plate get force-plate events.
-* ``kinematic_events``: foot strike from the foot velocity algorithm (O'Connor et al. 2007, Gait
-  Posture 25:469: minimum of the vertical velocity of the heel-toe midpoint, i.e. the end of the foot's
-  descent) searched near each Zeni strike (Zeni et al. 2008, Gait Posture 27:710: heel most forward of
-  the pelvis), foot off from Zeni (toe most behind the pelvis), on markers low-passed at 15 Hz. The
-  detected times are shifted by their systematic offsets (defaults measured on the shared data against
-  the labelled events: see docs/data.md). Zeni's heel-based strike alone gave sd 1.2 frames and a worst
-  case of 3.7 frames after removing its bias; with the foot-velocity refinement sd 1.1, worst 3.2.
+* ``force_plate_events``: a contact is |Fz| above ``fz_threshold_n`` (default 20 N) on a plate; its strike and
+  off are the 0 N crossings of the loading and unloading ramps, extrapolated sub-sample from Fz just
+  inside the contact (``_edge_time``: line and parabola, see there), unless the contact touches the
+  start/end of the recording (then that event is not observed). The foot is the one whose heel-toe
+  midpoint stays inside the plate's outline for most of the contact (or the lower foot, without plate
+  corners). Only feet that land on a plate get force-plate events.
+* ``kinematic_events``: the mean of several methods' estimates, each shifted by its systematic offset
+  (fitted on the 5 default subjects only; ``gait_mjx.data.agreement --fit-shifts``): strike from Zeni et
+  al. 2008 (heel most forward of the pelvis), the foot velocity algorithm of O'Connor et al. 2007 (minimum
+  of the vertical velocity of the heel-toe midpoint) and Hreljac & Marshall 2000 (maximum of the heel's
+  vertical acceleration); off from Zeni (toe most behind the pelvis) and Hreljac & Marshall (maximum of the
+  toe's forward acceleration); markers low-passed at 15 Hz, extrema placed sub-frame.
 
 Force plates of the shared data: their Fz is stored with a 50 N dead band (values below 50 N are exactly
-0), so a force-plate strike is at most ~1 frame late and a force-plate foot off 1-9 frames early (the
-unloading at push-off is slow); ``force_plate_events`` reports the dead band it found.
+0, ``dead_band_n``), so the first/last stored sample of a contact is 50 N above the true edge; the
+extrapolation recovers the strike to < 2 frames of the labels, but a slow push-off can stay under 50 N for
+several frames (up to ~8 for the slowest subjects), which no extrapolation sees (docs/data.md).
 """
 
 from __future__ import annotations
@@ -36,23 +37,83 @@ class EventConfig:
     source: str = "auto"  # auto | labelled | force_plate | kinematic | detected
     fz_threshold_n: float = 20.0
     min_contact_s: float = 0.1
+    # force-plate edge refinement (``_edge_time``): the loading/unloading ramp of Fz extrapolated to 0 N
+    # (sub-sample) by a line through its first/last ``fp_fit_linear_n`` N and a parabola through its
+    # first/last ``fp_fit_n`` N; at most ``fp_max_extrapolation_s`` outside the contact
+    fp_refine: bool = True
+    fp_fit_n: float = 100.0
+    fp_fit_linear_n: float = 20.0
+    fp_max_extrapolation_s: float = 0.1
     cutoff_hz: float = 15.0  # low-pass of the markers used for kinematic events
     fva_prominence_mps: float = 0.15
     strike_heel_height_m: float = 0.05  # a strike candidate needs the heel within this of its lowest level
-    # systematic offsets of the two kinematic methods, measured on the 24 shared trials against their
-    # labelled events (kinematic - labelled before the shift: strike +1.7 +- 1.0 frames, off -1.1 +- 1.1
-    # frames at 100 Hz); the shift removes them
-    strike_shift_s: float = -0.017
-    zeni_strike_shift_s: float = 0.035
-    off_shift_s: float = 0.011
-    refine_window_s: float = 0.04
+    edge_s: float = 0.1  # "near the trial ends" for foot-velocity strikes (see kinematic_events)
+    cluster_s: float = 0.06  # estimates of different methods within this of each other are one event
+    # systematic offsets (s) of each kinematic method, added to its raw time: fitted on the 5 default subjects'
+    # labelled events only (train split; the 7 others are held out: docs/data.md, scripts/event_agreement.py)
+    zeni_strike_shift_s: float = 0.0308
+    fva_strike_shift_s: float = -0.0180
+    hm_strike_shift_s: float = -0.0286
+    zeni_off_shift_s: float = 0.0079
+    hm_off_shift_s: float = -0.0077
+
+
+SHIFT_FIELDS = {("strike", "zeni"): "zeni_strike_shift_s", ("strike", "fva"): "fva_strike_shift_s",
+                ("strike", "hm"): "hm_strike_shift_s", ("off", "zeni"): "zeni_off_shift_s", ("off", "hm"): "hm_off_shift_s"}
 
 
 def labelled_events(ms: MarkerSet) -> list[GaitEvent]:
     return sorted(ms.events, key=lambda e: e.time_s)
 
 
+def _edge_time(f: np.ndarray, i: int, kind: str, cfg: EventConfig, ar: float) -> float:
+    """Sub-sample time (in samples) at which the loading (strike) or unloading (off) ramp of ``f`` (|Fz| minus
+    its unloaded level) reaches 0 N, from the contact's first (strike) / last (off) sample ``i``.
+
+    Two extrapolations outside the contact: a straight line through the first/last ``fp_fit_linear_n`` N
+    of the ramp (its tangent at the edge), and a parabola through the first/last ``fp_fit_n`` N (its 0 N
+    root, or its lowest point where it flattens out above 0 N). A convex ramp (the slow tail of push-off)
+    lies above its tangent, so it reaches 0 N no nearer to the contact than the tangent does: then the
+    farther of the two; a concave ramp: the parabola's root. Neither beyond ``fp_max_extrapolation_s``."""
+    step = 1 if kind == "strike" else -1
+    n_max = int(round(0.2 * ar))
+    idx = np.arange(i, i + step * n_max, step)
+    idx = idx[(idx >= 0) & (idx < f.size)]
+    v = f[idx]
+    lim = cfg.fp_max_extrapolation_s * ar
+
+    def ramp(width):  # samples of the ramp from the edge, up to ``width`` N above the edge sample
+        k = int(np.argmax(v > v[0] + width)) if np.any(v > v[0] + width) else v.size
+        return idx[: max(k, 3)].astype(np.float64) - i, v[: max(k, 3)]
+
+    ok = lambda t: t is not None and np.isfinite(t) and -lim <= step * t <= 0  # outside the contact, near
+    x, y = ramp(cfg.fp_fit_linear_n)
+    cl = np.polyfit(x, y, 1)
+    t_lin = -cl[1] / cl[0] if step * cl[0] > 0 else None  # rising into the contact
+    t_lin = t_lin if ok(t_lin) else None
+    x, y = ramp(cfg.fp_fit_n)
+    t_quad, convex = None, True
+    if x.size >= 5:
+        c = np.polyfit(x, y, 2)
+        convex = c[0] >= 0
+        r = np.roots(c)
+        r = [float(z.real) for z in r if abs(z.imag) < 1e-12 and ok(float(z.real))]
+        if r:
+            t_quad = min(r, key=abs)
+        elif convex and c[0] > 0 and ok(-c[1] / (2 * c[0])):
+            t_quad = -c[1] / (2 * c[0])
+    cands = [t for t in (t_lin, t_quad) if t is not None]
+    if not cands:
+        return float(i)
+    if convex:
+        return i + max(cands, key=abs)
+    return i + (t_quad if t_quad is not None else t_lin)
+
+
 def force_plate_events(ms: MarkerSet, kin: Kinematics, cfg: EventConfig = EventConfig()) -> list[GaitEvent]:
+    """Module doc. With ``cfg.fp_refine`` the strike/off times are the 0 N crossings extrapolated from the
+    loading/unloading ramp (``_edge_time``), which undoes the shared files' 50 N dead band; without, the
+    first/last sample above ``fz_threshold_n``."""
     if not ms.force_plates or ms.analog_rate_hz is None:
         return []
     ar = ms.analog_rate_hz
@@ -79,9 +140,11 @@ def force_plate_events(ms: MarkerSet, kin: Kinematics, cfg: EventConfig = EventC
             if side is None:
                 continue
             if a > 0:
-                out.append(GaitEvent("strike", side, a / ar, "force_plate"))
+                t = _edge_time(fz - base, a, "strike", cfg, ar) if cfg.fp_refine else float(a)
+                out.append(GaitEvent("strike", side, max(t, 0.0) / ar, "force_plate"))
             if b < fz.size:
-                out.append(GaitEvent("off", side, (b - 1) / ar, "force_plate"))
+                t = _edge_time(fz - base, b - 1, "off", cfg, ar) if cfg.fp_refine else float(b - 1)
+                out.append(GaitEvent("off", side, min(t, fz.size - 1.0) / ar, "force_plate"))
     return sorted(out, key=lambda e: e.time_s)
 
 
@@ -112,47 +175,92 @@ def _inside(p: np.ndarray, corners: np.ndarray, up: np.ndarray, margin: float) -
     return np.all((q >= lo) & (q <= hi), axis=1)
 
 
-def _peaks(sig: np.ndarray, prominence: float) -> list[tuple[float, float]]:
-    """(sub-frame position, prominence) of the interior maxima of ``sig``."""
-    peaks, props = find_peaks(sig, prominence=prominence)
-    out = []
-    for p, pr in zip(peaks, props["prominences"]):
-        if 0 < p < len(sig) - 1:
-            y0, y1, y2 = sig[p - 1], sig[p], sig[p + 1]
-            den = y0 - 2 * y1 + y2
-            out.append((p + (0.5 * (y0 - y2) / den if den != 0 else 0.0), float(pr)))
-    return out
+def _subframe(sig: np.ndarray, p: int) -> float:
+    y0, y1, y2 = sig[p - 1], sig[p], sig[p + 1]
+    den = y0 - 2 * y1 + y2
+    return p + (0.5 * (y0 - y2) / den if den != 0 else 0.0)
 
 
-def kinematic_events(kin: Kinematics, cfg: EventConfig = EventConfig()) -> list[GaitEvent]:
-    """Kinematic strikes and offs (module doc). Strike: every Zeni strike (heel forward of the pelvis,
-    shifted by ``zeni_strike_shift_s``) is refined to the foot-velocity minimum (shifted by
-    ``strike_shift_s``) found within ``refine_window_s`` of it; a foot-velocity minimum with the heel near
-    the floor and no Zeni strike near it (the first and last frames, where Zeni's maximum is cut off)
-    counts when its prominence is >= ``fva_prominence_mps``. Off: Zeni's toe minimum + ``off_shift_s``."""
+def _peaks(sig: np.ndarray, prominence: float | None = None, **kw) -> list[tuple[float, float]]:
+    """(sub-frame position by a parabola through the 3 samples, prominence) of the interior maxima."""
+    peaks, props = find_peaks(sig, prominence=prominence if prominence is not None else 0.0, **kw)
+    return [(_subframe(sig, p), float(pr)) for p, pr in zip(peaks, props["prominences"]) if 0 < p < len(sig) - 1]
+
+
+def _zeni_peaks(sig: np.ndarray, rate_hz: float) -> list[float]:
+    """Zeni extrema: maxima of ``sig`` in the upper half of its range, at least 0.4 s apart (one per
+    stride). A height criterion rather than a prominence one keeps maxima near the trial ends, whose
+    far side is cut off."""
+    lo, hi = np.nanmin(sig), np.nanmax(sig)
+    return [p for p, _ in _peaks(sig, None, height=lo + 0.5 * (hi - lo), distance=max(1, int(0.4 * rate_hz)))]
+
+
+def _nearest(cands: list[float], t: float, win: float) -> float | None:
+    near = [c for c in cands if abs(c - t) <= win]
+    return min(near, key=lambda c: abs(c - t)) if near else None
+
+
+def kinematic_candidates(kin: Kinematics, cfg: EventConfig = EventConfig()) -> list[dict]:
+    """Kinematic events with the estimate of each method (s, each already shifted by its offset):
+    dicts {kind, side, time_s, methods: {name: time_s}}. See ``kinematic_events``."""
     r = kin.rate_hz
     pel = kin.fwd["pelvis"]
     last = (kin.n_frames - 1) / r
     out = []
     for s, k in (("right", "r"), ("left", "l")):
-        vz = np.gradient(0.5 * (kin.up[f"heel_{k}"] + kin.up[f"toe_{k}"])) * r  # foot centre, m/s
-        heel_up = kin.up[f"heel_{k}"]
-        fva = [(p / r + cfg.strike_shift_s, pr) for p, pr in _peaks(-vz, 0.05)
-               if heel_up[int(round(p))] <= heel_up.min() + cfg.strike_heel_height_m]
-        zeni = [p / r + cfg.zeni_strike_shift_s for p, _ in _peaks(kin.fwd[f"heel_{k}"] - pel, 0.1)]
-        strikes = []
-        for tz in zeni:
-            near = [t for t, _ in fva if abs(t - tz) <= cfg.refine_window_s]
-            strikes.append(min(near, key=lambda t: abs(t - tz)) if near else tz)
+        heel_up, toe_up = kin.up[f"heel_{k}"], kin.up[f"toe_{k}"]
+        low = lambda p: heel_up[int(round(p))] <= heel_up.min() + cfg.strike_heel_height_m
+        # strike: Zeni (heel most forward of the pelvis), FVA (foot-centre vertical velocity minimum),
+        # Hreljac-Marshall (heel vertical acceleration maximum)
+        vz = np.gradient(0.5 * (heel_up + toe_up)) * r
+        az = np.gradient(np.gradient(heel_up)) * r * r
+        zeni = [p / r + cfg.zeni_strike_shift_s for p in _zeni_peaks(kin.fwd[f"heel_{k}"] - pel, r)]
+        n = kin.n_frames
+        edge = lambda p: min(p, n - 1 - p) <= cfg.edge_s * r
+        # near the trial ends the side of a minimum that is cut off limits its prominence: there the speed
+        # of descent itself must reach fva_prominence_mps
+        fva = [(p / r + cfg.fva_strike_shift_s, max(pr, -vz[int(round(p))]) if edge(p) else pr)
+               for p, pr in _peaks(-vz, 0.0) if low(p) and (pr >= 0.05 or edge(p))]
+        hm = [p / r + cfg.hm_strike_shift_s for p, _ in _peaks(az) if low(p)]
+        anchors = [{"zeni": t} for t in zeni]
         for t, pr in fva:
-            if pr >= cfg.fva_prominence_mps and all(abs(t - u) > 0.3 for u in strikes):
-                strikes.append(t)
-        out += [GaitEvent("strike", s, t, "kinematic") for t in strikes if 0.0 <= t <= last]
-        for p, _ in _peaks(-(kin.fwd[f"toe_{k}"] - pel), 0.1):
-            t = p / r + cfg.off_shift_s
-            if 0.0 <= t <= last:
-                out.append(GaitEvent("off", s, t, "kinematic"))
-    return sorted(out, key=lambda e: e.time_s)
+            a = min((a for a in anchors if "zeni" in a), key=lambda a: abs(a["zeni"] - t), default=None)
+            if a is not None and abs(a["zeni"] - t) <= cfg.cluster_s and "fva" not in a:
+                a["fva"] = t
+            elif pr >= cfg.fva_prominence_mps and all(abs(next(iter(a.values())) - t) > 0.3 for a in anchors):
+                anchors.append({"fva": t})  # a strike whose Zeni maximum lies beyond the trial end/start
+        for a in anchors:
+            t0 = float(np.mean(list(a.values())))
+            h = _nearest(hm, t0, cfg.cluster_s)
+            if h is not None:
+                a["hm"] = h
+            out.append({"kind": "strike", "side": s, "time_s": float(np.mean(list(a.values()))), "methods": a})
+        # off: Zeni (toe most behind the pelvis), Hreljac-Marshall (toe forward acceleration maximum)
+        ax = np.gradient(np.gradient(kin.fwd[f"toe_{k}"])) * r * r
+        hmo = [p / r + cfg.hm_off_shift_s for p, _ in _peaks(ax)]
+        for p in _zeni_peaks(-(kin.fwd[f"toe_{k}"] - pel), r):
+            a = {"zeni": p / r + cfg.zeni_off_shift_s}
+            h = _nearest(hmo, a["zeni"], cfg.cluster_s)
+            if h is not None:
+                a["hm"] = h
+            out.append({"kind": "off", "side": s, "time_s": float(np.mean(list(a.values()))), "methods": a})
+    return sorted([c for c in out if 0.0 <= c["time_s"] <= last], key=lambda c: c["time_s"])
+
+
+def kinematic_events(kin: Kinematics, cfg: EventConfig = EventConfig()) -> list[GaitEvent]:
+    """Kinematic strikes and offs: the mean of the available estimates of several methods, each shifted
+    by its systematic offset (``EventConfig.*_shift_s``), on markers low-passed at ``cfg.cutoff_hz``;
+    sub-frame (each extremum placed by a parabola through its 3 samples).
+
+    Strike: Zeni et al. 2008 (heel most forward of the pelvis), the foot velocity algorithm of O'Connor et
+    al. 2007 (minimum of the heel-toe midpoint's vertical velocity, heel within ``strike_heel_height_m`` of
+    its lowest level) and Hreljac & Marshall 2000 (maximum of the heel's vertical acceleration, same gate)
+    within ``cluster_s`` of each other. A strike needs a Zeni maximum, or a foot-velocity minimum of
+    prominence >= ``fva_prominence_mps`` (strikes near the trial ends whose Zeni maximum is cut off; within
+    ``edge_s`` of an end, where the cut-off side limits the prominence, a descent speed >= that value).
+    Off: Zeni (toe most behind the pelvis) and Hreljac & Marshall (maximum of the toe's forward
+    acceleration) within ``cluster_s``."""
+    return [GaitEvent(c["kind"], c["side"], c["time_s"], "kinematic") for c in kinematic_candidates(kin, cfg)]
 
 
 def event_kinematics(ms: MarkerSet, mm, cfg: EventConfig = EventConfig(), base: FilterConfig = FilterConfig()) -> Kinematics:

@@ -147,12 +147,27 @@ def _plain(x: Any) -> Any:
     return x
 
 
+SAVE_SIGNIFICANT_DIGITS = 7  # floats in written reference files (relative rounding error <= 5e-7)
+
+
+def _rounded(x: Any, digits: int = SAVE_SIGNIFICANT_DIGITS) -> Any:
+    """``x`` (JSON-able) with every float rounded to ``digits`` significant digits; NaN/inf kept."""
+    if isinstance(x, float):
+        return float(f"{x:.{digits}g}") if math.isfinite(x) else x
+    if isinstance(x, dict):
+        return {k: _rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_rounded(v, digits) for v in x]
+    return x
+
+
 def save_references(path: str | pathlib.Path, subjects: Sequence[SubjectReference], attribution: str = DATA_ATTRIBUTION, **meta: Any) -> None:
-    """Write a reference file (JSON) holding ``subjects``."""
+    """Write a reference file (JSON) holding ``subjects``: compact (no indentation), floats rounded to
+    ``SAVE_SIGNIFICANT_DIGITS`` significant digits; fields as ``SubjectReference.to_json``."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"format": FORMAT, "attribution": attribution, **_plain(meta), "subjects": [s.to_json() for s in subjects]}
-    path.write_text(json.dumps(doc, indent=1))
+    path.write_text(json.dumps(_rounded(doc), separators=(",", ":")))
 
 
 def load_references(path: str | pathlib.Path, subject_ids: Sequence[str] | None = None) -> list[SubjectReference]:

@@ -14,7 +14,7 @@ from gait_mjx.data.cycles import N_POINTS, periodise, shift_periodic
 from gait_mjx.data.fourier import design_matrix
 from gait_mjx.data.markers import CycleError, DataError
 from gait_mjx.data.reference import (DATA_ATTRIBUTION, HEIGHTS, JOINTS, default_reference_path, load_references,
-                                     reference_state, stack_references)
+                                     reference_state, save_references, stack_references)
 
 
 def test_cycles_per_leg_and_time_normalised(subjects_data):
@@ -98,12 +98,33 @@ def test_shipped_references_are_the_pipeline_output(references):
     held = load_references(default_reference_path().with_name("heldout.json"))
     assert [r.subject_id for r in default] == list(build.DEFAULT_SUBJECTS)
     assert len(held) == 7 and not {r.subject_id for r in held} & set(build.DEFAULT_SUBJECTS)
-    for r in default + held:
-        np.testing.assert_allclose(r.joint_coeffs, references[r.subject_id].joint_coeffs, atol=1e-9)
-        np.testing.assert_allclose(r.height_coeffs, references[r.subject_id].height_coeffs, atol=1e-9)
+    for r in default + held:  # the files round floats to 7 significant digits
+        np.testing.assert_allclose(r.joint_coeffs, references[r.subject_id].joint_coeffs, rtol=5.1e-7, atol=1e-12)
+        np.testing.assert_allclose(r.height_coeffs, references[r.subject_id].height_coeffs, rtol=5.1e-7, atol=1e-12)
     for name in ("default.json", "heldout.json"):
-        doc = json.loads(default_reference_path().with_name(name).read_text())
+        text = default_reference_path().with_name(name).read_text()
+        doc = json.loads(text)
+        assert text == json.dumps(doc, separators=(",", ":")) and len(text) < 300_000, (name, len(text))  # compact
         assert doc["attribution"] == DATA_ATTRIBUTION and "CC BY 4.0" in doc["attribution"]
+
+
+def test_save_references_compact_and_rounded(references, tmp_path):
+    refs = [references["2014001"], references["2014004"]]
+    out = tmp_path / "r.json"
+    save_references(out, refs, harmonics=refs[0].harmonics, note="x")
+    text = out.read_text()
+    doc = json.loads(text)
+    assert text == json.dumps(doc, separators=(",", ":"))  # compact: no indentation, no spaces between items
+    assert [d["subject_id"] for d in doc["subjects"]] == ["2014001", "2014004"] and doc["note"] == "x"
+    assert set(doc["subjects"][0]) == set(refs[0].to_json())  # same fields as before
+    coeffs = [c for d in doc["subjects"] for row in d["joint_coeffs"] for c in row]
+    assert all(float(f"{c:.7g}") == c for c in coeffs)  # 7 significant digits
+    assert any(float(f"{c:.6g}") != c for c in coeffs)  # ... and not fewer
+    back = load_references(out)
+    for a, b in zip(back, refs):
+        np.testing.assert_allclose(a.joint_coeffs, b.joint_coeffs, rtol=5.1e-7, atol=1e-12)
+        np.testing.assert_allclose(a.height_coeffs, b.height_coeffs, rtol=5.1e-7, atol=1e-12)
+        assert a.characteristics["stride_time_s"] == pytest.approx(b.characteristics["stride_time_s"], rel=1e-6)
     att = default_reference_path().with_name("ATTRIBUTION.md").read_text()
     assert "CC BY 4.0" in att and "10.1038/s41597-019-0124-4" in att
 
@@ -131,7 +152,11 @@ def test_subject_folder_without_trials(tmp_path, source):
     shutil.copy(source / "2014001" / "2014001_ST.c3d", tmp_path / "S1" / "S1_ST.c3d")
     with pytest.raises(DataError, match=r"S1: subject folder has no walking trials .*found \['S1_ST\.c3d'\]"):
         build.build_references(tmp_path)
-    with pytest.raises(DataError, match="no subject folders"):
+    # --source may be one subject's folder (docs/data.md): S1 itself is then the subject, still without trials
+    with pytest.raises(DataError, match=r"S1: subject folder has no walking trials"):
         build.build_references(tmp_path / "S1")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="no subject folders"):
+        build.build_references(tmp_path / "empty")
     with pytest.raises(DataError, match=r"subject folder\(s\) \['X9'\] not found"):
         build.build_references(tmp_path, ["X9"])
