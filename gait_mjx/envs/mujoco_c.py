@@ -61,6 +61,11 @@ class CWalker:
         mujoco.mj_forward(self.model, self.data)
 
     def step_torque(self, tau: np.ndarray) -> None:
+        sup = self.env.config.support
+        if sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0:
+            self.data.xfrc_applied[self.env._pelvis, 4] = (
+                -sup.pitch_stiffness_nm_per_rad * self.data.qpos[2] - sup.pitch_damping_nms_per_rad * self.data.qvel[2]
+            )
         self.data.ctrl[:] = tau
         mujoco.mj_step(self.model, self.data)
 
@@ -103,8 +108,13 @@ class CWalker:
 def mjx_rollout_torques(env: WalkerEnv, state, taus: jax.Array, sys=None) -> tuple[jax.Array, jax.Array]:
     """MJX physics steps from an unbatched env ``state`` with torques ``taus`` [T, n_act]: (qpos, qvel) [T, nq]."""
     m = (env.sys if sys is None else sys).model
+    sup = env.config.support
+    harness = sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0
 
     def body(d, tau):
+        if harness:
+            d = d.replace(xfrc_applied=d.xfrc_applied.at[env._pelvis, 4].set(
+                -sup.pitch_stiffness_nm_per_rad * d.qpos[2] - sup.pitch_damping_nms_per_rad * d.qvel[2]))
         d = mjx.step(m, d.replace(ctrl=tau))
         return d, (d.qpos, d.qvel)
 
