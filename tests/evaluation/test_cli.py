@@ -61,3 +61,32 @@ def test_unknown_subject_ids(tmp_path):
     assert [t.subject_id for t in subjects] == ["h2"]
     with pytest.raises(ValueError, match="not found"):
         E.select_subjects(pol, ref, ["zz"], None)
+
+
+def test_per_subject_policy_routes_each_slot_to_its_subjects_actor():
+    import types
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from gait_mjx.evaluation.rollouts import RolloutError, policy_act_factory
+
+    subs = [synthetic_reference("s0"), synthetic_reference("s1")]
+    pol = types.SimpleNamespace(per_subject=True, subjects=subs, action_size=2,
+                                subject_act=lambda t: (lambda obs: jnp.full((obs.shape[0], 2), float(t + 1))))
+    act = policy_act_factory(pol)(["s1", "s0", "s1"])
+    np.testing.assert_array_equal(np.asarray(act(jnp.zeros((3, 5))))[:, 0], [2.0, 1.0, 2.0])
+    with pytest.raises(RolloutError, match="one actor per subject"):
+        policy_act_factory(pol)(["s0", "held_out"])
+    shared = types.SimpleNamespace(per_subject=False, act="the act")
+    assert policy_act_factory(shared)(["anything"]) == "the act"
+
+
+def test_checkpoint_folders(tmp_path):
+    ck = tmp_path / "checkpoints"
+    (ck / "3").mkdir(parents=True)
+    (ck / "3" / "state").mkdir()
+    (ck / "12.orbax-checkpoint-tmp-99").mkdir()
+    (ck / "12.orbax-checkpoint-tmp-99" / "x").mkdir()
+    (ck / "20").mkdir()  # empty: an interrupted save
+    assert [p.name for p in E.find_checkpoints(tmp_path)] == ["3"]
