@@ -276,7 +276,8 @@ def assemble(
         "notes": [],
     }
     for (sid, _, _), rec in records.items():
-        rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps)
+        rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps,
+                                        subject_stride_s=by_id[sid].stride_time_s)
 
     # nominal: per subject
     for s in subjects:

@@ -56,6 +56,7 @@ class CycleConfig:
     min_off_s: float = 0.05  # off-gaps shorter than this inside a stance are bounces (filled)
     min_on_s: float = 0.03  # contacts shorter than this are brief touches (dropped)
     min_interval_s: float = 0.4  # strikes closer together than this are chatter (stride >= 0.4 s)
+    min_interval_stride_frac: float = 0.5  # ... or closer than this fraction of the subject's stride time
     error_threshold_rad: float = 0.1
 
     def __post_init__(self):
@@ -223,6 +224,7 @@ def walker_metrics(
     dt: float,
     cfg: CycleConfig = CycleConfig(),
     subject_speed_mps: float | None = None,
+    subject_stride_s: float | None = None,
 ) -> dict[str, Any]:
     """All metrics of one walker's record.
 
@@ -249,6 +251,8 @@ def walker_metrics(
         usable = int(bad[0])
         fall = usable if fall is None else min(fall, usable)
 
+    if subject_stride_s is not None:  # a strike sooner than half a stride after the last one is no new cycle
+        cfg = dataclasses.replace(cfg, min_interval_s=max(cfg.min_interval_s, cfg.min_interval_stride_frac * float(subject_stride_s)))
     strikes = find_strikes(contact[:usable, 0], dt, cfg)
     seg = segment_cycles(strikes, end=usable, cfg=cfg)
     kept = seg["kept"]
@@ -331,6 +335,9 @@ def walker_metrics(
         settle[g] = _finite_or_none(max(vals))
     out["time_to_below_threshold_s"] = settle
     out["error_threshold_rad"] = cfg.error_threshold_rad
+    out["min_strike_interval_s"] = cfg.min_interval_s
+    if subject_stride_s is not None:
+        out["subject_stride_time_s"] = float(subject_stride_s)
     if subject_speed_mps is not None:
         out["subject_speed_mps"] = float(subject_speed_mps)
         if out.get("speed_mps") is not None:

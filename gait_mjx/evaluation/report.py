@@ -114,8 +114,8 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     # ---- per-subject comparison table (Table 2)
     L.append("## Policy against PD, per subject (the article's Table 2)")
     L.append("")
-    L.append("| subject | trained on | controller | hip RMSE (rad) | knee RMSE (rad) | hip RMSE (deg) | knee RMSE (deg) | max err (rad) | torque-rate RMS (N·m/s) | effort (N²m²) | speed (m/s, subject's) | cycles kept | fell |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("| subject | trained on | controller | hip RMSE (rad) | knee RMSE (rad) | hip RMSE (deg) | knee RMSE (deg) | max err (rad) | torque-rate RMS (N·m/s) | effort (N²m²) | speed (m/s, subject's) | stride (s, subject's) | cycles kept | fell |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for sid, s in subj.items():
         for ctrl in ("policy", "pd"):
             m = s.get(ctrl)
@@ -131,14 +131,16 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
             L.append(
                 f"| {sid} | {'yes' if s.get('trained_on') else '**no**'} | {ctrl} | {_ms(r.get('hip'), 4)} | {_ms(r.get('knee'), 4)} | "
                 f"{_ms(d.get('hip'), 2)} | {_ms(d.get('knee'), 2)} | {_f(max(mx.values()) if mx else None)} | {_f(tr, 1)} | "
-                f"{_f(m.get('effort_nm2'), 0)} | {_f(spd, 2)} ({_f(ref_spd, 2)}) | {(m.get('cycles') or {}).get('kept', 0)} | {fell} |"
+                f"{_f(m.get('effort_nm2'), 0)} | {_f(spd, 2)} ({_f(ref_spd, 2)}) | "
+                f"{_f((m.get('stride_time_s') or [None])[0], 2)} ({_f((s.get('reference') or {}).get('stride_time_s'), 2)}) | "
+                f"{(m.get('cycles') or {}).get('kept', 0)} | {fell} |"
             )
         c = s.get("comparison") or {}
         if c:
             rr = c.get("rmse_reduction_pct") or {}
             L.append(
                 f"| {sid} | | reduction vs PD | {_pct(rr.get('hip'))} | {_pct(rr.get('knee'))} | | | | "
-                f"{_pct((c.get('torque_rate_reduction_pct') or {}).get('all'))} | {_pct(c.get('effort_reduction_pct'))} | | | |"
+                f"{_pct((c.get('torque_rate_reduction_pct') or {}).get('all'))} | {_pct(c.get('effort_reduction_pct'))} | | | | |"
             )
     L.append("")
     L.append("Reduction = 100 · (1 − policy / PD): positive means the policy's value is lower.")

@@ -102,7 +102,8 @@ def sweep(
         for r, g in runs:
             for i, slot in enumerate(r.slots):
                 a, b = g[slot["gains_index"]]
-                m = M.walker_metrics(r.walker(i), r.dt, cycles, subject_speed_mps=by_id[slot["subject_id"]].speed_mps)
+                subj = by_id[slot["subject_id"]]
+                m = M.walker_metrics(r.walker(i), r.dt, cycles, subject_speed_mps=subj.speed_mps, subject_stride_s=subj.stride_time_s)
                 rows.append({
                     "subject": slot["subject_id"],
                     "mass_scale": slot["mass_scale"],

@@ -146,3 +146,16 @@ def test_reduction_and_change():
     assert M.reduction_pct(0.04, 0.1) == pytest.approx(60.0)
     assert M.change_pct(0.105, 0.1) == pytest.approx(5.0)
     assert M.reduction_pct(0.1, 0.0) is None
+
+
+def test_strikes_sooner_than_half_the_subjects_stride_are_not_new_cycles():
+    w = _walker(T=1400)
+    # a second touch-down 0.45 s after every strike (a shuffle), after a 0.35 s lift-off
+    c = w["foot_contact"][:, 0].copy()
+    t = np.arange(len(c)) * 0.01
+    c[((t - 0.05) % 1.0 >= 0.10) & ((t - 0.05) % 1.0 < 0.45)] = 0
+    w["foot_contact"][:, 0] = c
+    plain = M.walker_metrics(w, 0.01)
+    paced = M.walker_metrics(w, 0.01, subject_stride_s=1.0)
+    assert plain["cycles"]["found"] > 20  # 0.45 s apart: both touch-downs pass the fixed 0.4 s rule
+    assert paced["cycles"]["found"] == 13 and paced["stride_time_s"][0] == pytest.approx(1.0, abs=0.011)
