@@ -247,8 +247,10 @@ def cycle_overlay(
         ax.set_title(name)
         ax.set_xlabel("gait cycle (%, from right foot strike)")
         ax.grid(alpha=0.3)
+        ax.set_xlim(0, 100)
         if not drew_ref:
             ax.text(0.5, 0.5, "no stable cycles", transform=ax.transAxes, ha="center", va="center", color="0.4")
+            ax.set_yticks([])
     axes[0].set_ylabel("angle (deg)")
     if axes[0].get_legend_handles_labels()[1]:
         axes[0].legend(fontsize=7)
