@@ -120,6 +120,8 @@ def sweep(
                     "torque_rate_rms": (m.get("torque_rate_rms") or {}).get("all"),
                     "effort_nm2": m.get("effort_nm2"),
                     "speed_mps": m.get("speed_mps"),
+                    "walked_s": m["record"]["duration_s"],
+                    "record_rmse_rad": (m["record"].get("rmse_rad") or {}),
                 })
     return {
         "format": FORMAT,
@@ -140,8 +142,9 @@ def table(result: dict[str, Any]) -> str:
     groups: dict[tuple, list] = {}
     for r in rows:
         groups.setdefault(keyf(r), []).append(r)
-    L = ["| subject | mass × | kp × | kd × | controller | seeds | falls | hip RMSE (rad) | knee RMSE (rad) | torque-rate RMS (N·m/s) | speed (m/s) |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    L = ["| subject | mass × | kp × | kd × | controller | seeds | falls | walked (s) | hip RMSE (rad) | knee RMSE (rad) | "
+         "record hip / knee RMSE (rad) | torque-rate RMS (N·m/s) | speed (m/s) |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def cell(vals, nd=4):
         vals = [v for v in vals if v is not None]
@@ -149,12 +152,16 @@ def table(result: dict[str, Any]) -> str:
             return "–"
         return f"{np.mean(vals):.{nd}f}" + (f" ± {np.std(vals, ddof=1):.{nd}f}" if len(vals) > 1 else "")
 
-    for k, g in groups.items():
+    for k in sorted(groups, key=lambda k: (k[0], k[4], k[1], k[2], k[3])):
+        g = groups[k]
         hip = [(r["rmse_rad"] or {}).get("hip", [None])[0] for r in g]
         knee = [(r["rmse_rad"] or {}).get("knee", [None])[0] for r in g]
+        rec_h = [(r.get("record_rmse_rad") or {}).get("hip") for r in g]
+        rec_k = [(r.get("record_rmse_rad") or {}).get("knee") for r in g]
         L.append(
             f"| {k[0]} | {k[1]:g} | {k[2]:g} | {k[3]:g} | {k[4]} | {len(g)} | {sum(r['fell'] for r in g)} | "
-            f"{cell(hip)} | {cell(knee)} | {cell([r['torque_rate_rms'] for r in g], 1)} | {cell([r['speed_mps'] for r in g], 2)} |"
+            f"{cell([r.get('walked_s') for r in g], 2)} | {cell(hip)} | {cell(knee)} | {cell(rec_h, 3)} / {cell(rec_k, 3)} | "
+            f"{cell([r['torque_rate_rms'] for r in g], 1)} | {cell([r['speed_mps'] for r in g], 2)} |"
         )
     return "\n".join(L) + "\n"
 
