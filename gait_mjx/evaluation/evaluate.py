@@ -359,10 +359,13 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
             st.append(None if h is None or k is None else max(h, k))
         o["time_to_below_threshold_s"] = None if (not st or any(x is None for x in st)) else float(np.mean(st))
         out[ctrl] = o
-    out["reduction_pct"] = {
-        j: M.reduction_pct((out["policy"]["rmse_rad"].get(j) or [None])[0], (out["pd"]["rmse_rad"].get(j) or [None])[0])
-        for j in ("hip", "knee")
-    }
+    # policy against PD over the subjects where both have stable cycles (paired)
+    out["reduction_pct"], out["policy_better"] = {}, {}
+    for j in ("hip", "knee"):
+        pairs = [(_rmse_pair(v["policy"], j), _rmse_pair(v["pd"], j)) for v in subjects.values()]
+        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        out["reduction_pct"][j] = M.reduction_pct(float(np.mean([a for a, _ in pairs])), float(np.mean([b for _, b in pairs]))) if pairs else None
+        out["policy_better"][j] = {"subjects": sum(a < b for a, b in pairs), "of": len(pairs)}
     out["torque_rate_reduction_pct"] = M.reduction_pct(out["policy"]["torque_rate_rms"], out["pd"]["torque_rate_rms"])
     return out
 

@@ -94,7 +94,9 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.append(f"| {j} RMSE (rad), mean ± sd over subjects | {mm:.3f} ± {ms:.3f} | {_ms((ov.get('policy') or {}).get('rmse_rad', {}).get(j), 4)} | {_ms((ov.get('pd') or {}).get('rmse_rad', {}).get(j), 4)} |")
     for j in ("hip", "knee"):
         red = (ov.get("reduction_pct") or {}).get(j)
-        L.append(f"| {j} RMSE reduction vs PD | ≈ {METHOD['reduction_vs_pd_pct']:.0f} % | {_pct(red).replace('+', '')} | (baseline) |")
+        pb = (ov.get("policy_better") or {}).get(j) or {}
+        better = f" (lower in {pb['subjects']} of {pb['of']} subjects)" if pb.get("of") else ""
+        L.append(f"| {j} RMSE reduction vs PD | ≈ {METHOD['reduction_vs_pd_pct']:.0f} %, every subject | {_pct(red)}{better} | (baseline) |")
     for j in ("hip", "knee"):
         lo, hi = METHOD["torque_range_nm"][j]
         L.append(f"| {j} torque range (N·m), all subjects | {lo:g} .. {hi:g} | {_rng((ov.get('policy') or {}).get('torque_range_nm', {}).get(j))} | {_rng((ov.get('pd') or {}).get('torque_range_nm', {}).get(j))} |")

@@ -59,6 +59,11 @@ def test_constant_offset_gives_known_rmse_and_reduction(results):
     assert s["policy"]["falls"] == 0
     assert s["trained_on"] and not results["subjects"]["b"]["trained_on"]
     assert results["generalisation"]["heldout_subjects"] == ["b"]
+    # overall = the trained subjects (here "a"); paired reduction, and in how many subjects the policy is better
+    assert results["overall"]["subjects"] == ["a"]
+    assert results["overall"]["policy_better"]["hip"] == {"subjects": 1, "of": 1}
+    red = results["overall"]["reduction_pct"]["hip"]
+    assert red == pytest.approx(s["comparison"]["rmse_reduction_pct"]["hip"])
 
 
 def test_robustness_change_pct(results):
