@@ -216,6 +216,17 @@ def _normalise_cycles(x: np.ndarray, ranges_s, dt: float, n: int = 101) -> np.nd
     return np.asarray(out)
 
 
+def _reference_cycle(rec: Mapping[str, np.ndarray], j: int, n: int = 101) -> np.ndarray:
+    """The reference angle of joint ``j`` (deg) over its own gait cycle (phase 0..1 = 0..100 %), read off
+    the recorded (q_ref, phase) pairs: q_ref is a function of the phase alone."""
+    n_ok = _valid(rec)
+    ph = np.asarray(rec["phase"][:n_ok], np.float64)
+    y = np.degrees(np.asarray(rec["q_ref"][:n_ok, j], np.float64))
+    order = np.argsort(ph)
+    ph, y = ph[order], y[order]
+    return np.interp(np.linspace(0.0, 1.0, n), np.r_[ph[-1] - 1.0, ph, ph[0] + 1.0], np.r_[y[-1], y, y[0]])
+
+
 def cycle_overlay(
     records: Mapping[str, Mapping[str, np.ndarray]],
     dt: float,
@@ -224,7 +235,7 @@ def cycle_overlay(
     title: str = "",
 ) -> pathlib.Path:
     """Angles over the gait cycle (0..100 % from right foot strike): mean +- sd of each controller's kept
-    cycles (its own strikes) and the reference over the same cycles."""
+    cycles (between its own simulated strikes) and the reference over its own cycle (phase 0..1)."""
     plt = _plt()
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
     pct = np.linspace(0, 100, 101)
@@ -238,8 +249,7 @@ def cycle_overlay(
             if cyc.size == 0:
                 continue
             if not drew_ref:
-                ref = _normalise_cycles(np.degrees(rec["q_ref"][:, j]), rng, dt)
-                ax.plot(pct, ref.mean(0), color=COLORS["reference"], ls="--", lw=1.6, label="reference")
+                ax.plot(pct, _reference_cycle(rec, j), color=COLORS["reference"], ls="--", lw=1.6, label="reference")
                 drew_ref = True
             m, sd = cyc.mean(0), cyc.std(0)
             ax.plot(pct, m, color=COLORS.get(ctrl), lw=1.2, label=f"{LABELS.get(ctrl, ctrl)} ({len(cyc)} cycles)")
