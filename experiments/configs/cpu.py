@@ -1,11 +1,12 @@
 """The default of ``make train`` without a GPU: finishes within 15 minutes on 2 CPU cores.
 
-32 walkers over the 5 default subjects, 100 agent steps per epoch, replay 3e5, mini-batch 256, one update
-per agent step of all walkers (1 per 32 transitions: on 2 cores env stepping and updates cost about the
-same, measured with experiments/bench_train.py), the method's networks and discount; larger learning
-rates (3e-4 / 1e-3) and tau 5e-3 than the paper's so that learning shows within the budget. A step budget
-sized to ~10 minutes of training after ~2 minutes of compilation, and a 13-minute wall cap as a guard
-(a capped run leaves a checkpoint and `make train` continues it).
+32 walkers over the 5 default subjects, 100 agent steps per epoch, replay 3e5, mini-batch 256, two updates
+per agent step of all walkers (1 per 16 transitions; experiments/bench_train.py on the shared 2 cores:
+K=1 2150 env steps/s + 67 updates/s, K=4 990 env steps/s + 124 updates/s, so K=2 splits the time about
+evenly), the method's networks and discount; larger learning rates (3e-4 / 1e-3) and tau 5e-3 than the
+paper's so that learning shows within the budget. A budget of 1e6 env steps (~8-10 minutes after ~2
+minutes of compilation on 2 free cores) and a 12-minute wall cap on the whole loop, compilation
+included, as a guard on a loaded machine (a capped run leaves a checkpoint; `make train` continues it).
 """
 
 import dataclasses
@@ -22,10 +23,10 @@ def config() -> TrainConfig:
         ddpg=DDPGConfig(
             actor_hidden=(256, 128), critic_hidden=(256, 128), actor_lr=3e-4, critic_lr=1e-3, discount=0.99,
             tau=5e-3, batch_size=256, grad_clip_norm=1.0, buffer_size=300_000,
-            num_envs=32, steps_per_epoch=100, updates_per_step=1, learning_starts=5_000,
+            num_envs=32, steps_per_epoch=100, updates_per_step=2, learning_starts=5_000,
             normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.2),
             return_window=100,
         ),
-        run=RunConfig(total_env_steps=1_500_000, max_episodes=0, stop_return=None, minutes=13.0,
+        run=RunConfig(total_env_steps=1_000_000, max_episodes=0, stop_return=None, minutes=12.0,
                       checkpoint_every_epochs=50, keep_checkpoints=2, checkpoint_buffer=True),
     )
