@@ -90,3 +90,22 @@ def test_checkpoint_folders(tmp_path):
     (ck / "12.orbax-checkpoint-tmp-99" / "x").mkdir()
     (ck / "20").mkdir()  # empty: an interrupted save
     assert [p.name for p in E.find_checkpoints(tmp_path)] == ["3"]
+
+
+@pytest.mark.slow
+def test_eval_after_a_tiny_training_run(tmp_path, capsys):
+    """`gait-mjx train` (a few thousand steps) then `gait-mjx eval --run-dir`: report, metrics.json, figures."""
+    from gait_mjx.evaluation.report import check_schema
+
+    run = tmp_path / "run"
+    rc = main(["train", "--config", "cpu", "--subjects", "2014001", "--run-dir", str(run), "--no-progress",
+               "--set", "run.total_env_steps=3200", "--set", "ddpg.learning_starts=1000"])
+    assert rc == 0, capsys.readouterr().err
+    rc = main(["eval", "--run-dir", str(run), "--no-heldout", "--mass-scales", "0.95", "1.0",
+               "--transient-cycles", "0", "--keep-cycles", "1", "--steps", "150", "--videos", "0"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    doc = json.loads((run / "eval" / "metrics.json").read_text())
+    assert check_schema(doc) == [] and list(doc["subjects"]) == ["2014001"]
+    assert (run / "eval" / "report.md").is_file() and (run / "eval" / "figures" / "2014001_joints.png").is_file()
+    assert "2014001" in out.out  # the summary table
