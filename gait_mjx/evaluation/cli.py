@@ -50,6 +50,8 @@ def register(subparsers) -> None:
     s.add_argument("--seeds", nargs="+", type=int, default=[0], metavar="S", help="reset seeds (with --noisy-reset)")
     s.add_argument("--noisy-reset", action="store_true", help="use the config's reset noise (else deterministic)")
     s.add_argument("--controllers", nargs="+", choices=("policy", "pd"), default=None, help="default: policy pd (pd without --run-dir)")
+    s.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="override an env config key, e.g. support.fraction=0.3 or control.knee_torque_limit_nm=120 (repeatable)")
     s.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/sweep or runs/sweep)")
     s.set_defaults(func=_sweep)
 
@@ -122,6 +124,11 @@ def _sweep(args) -> int:
         if "policy" in controllers:
             raise S.RolloutError("controller 'policy' needs --run-dir (a trained run)")
         out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / "sweep"
+    if args.set:
+        from gait_mjx.config import apply_overrides
+
+        env_config = apply_overrides(env_config, args.set)
+        print(f"sweep: env config overrides {args.set}")
     result = S.sweep(
         env_config, subjects, act, controllers=controllers, mass_scales=args.mass_scales or [1.0],
         kp_scales=args.kp_scales, kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps,

@@ -129,10 +129,17 @@ def sweep(
             "subjects": [s.subject_id for s in subjects], "mass_scales": list(scales), "kp_scales": list(kp_scales),
             "kd_scales": list(kd_scales), "seeds": list(seeds), "controllers": list(controllers),
             "base_gains": {k: getattr(env_config.control, k) for k in ("kp_hip", "kd_hip", "kp_knee", "kd_knee")},
+            "env_config": _env_dict(env_config),
             "cycles": {"transient": cycles.transient_cycles, "keep": cycles.keep_cycles},
         },
         "rows": rows,
     }
+
+
+def _env_dict(env_config) -> dict[str, Any]:
+    import dataclasses
+
+    return json.loads(json.dumps(dataclasses.asdict(env_config), default=str))
 
 
 def table(result: dict[str, Any]) -> str:
