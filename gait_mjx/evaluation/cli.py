@@ -15,7 +15,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference", metavar="FILE", default=None,
                    help="reference file whose subjects to evaluate (default: the run's own subjects)")
     p.add_argument("--mass-scales", nargs="+", type=float, metavar="K", default=None,
-                   help="link-mass scales (1.0 = nominal; always added). Default: 0.95 1.0 1.05 on CPU, 0.9..1.1 in 0.025 steps on GPU")
+                   help="link-mass scales (1.0 = nominal; always added). Default: 0.9 0.95 1.0 1.05 1.1 on CPU, 0.9..1.1 in 0.025 steps on GPU")
     p.add_argument("--transient-cycles", type=int, default=2, help="gait cycles dropped at the start (default 2)")
     p.add_argument("--keep-cycles", type=int, default=10, help="stable gait cycles kept (default 10, the method's)")
     p.add_argument("--steps", type=int, default=None, help="control steps per rollout (default: enough for the cycles)")

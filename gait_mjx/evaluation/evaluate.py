@@ -32,7 +32,7 @@ from gait_mjx.evaluation.rollouts import (
 )
 
 NOMINAL = 1.0
-DEFAULT_MASS_SCALES_CPU = (0.95, 1.0, 1.05)
+DEFAULT_MASS_SCALES_CPU = (0.9, 0.95, 1.0, 1.05, 1.1)
 DEFAULT_MASS_SCALES_GPU = (0.9, 0.925, 0.95, 0.975, 1.0, 1.025, 1.05, 1.075, 1.1)
 
 
