@@ -10,7 +10,8 @@ most stay up for the whole second. Against the reference setting (timestep 0.5 m
 20 line-search iterations) it reports the RMS hip/knee angle difference over the steps where both are
 up, the fall-time difference, the deepest heel/toe penetration, non-finite states, and env steps/s of the
 batch on this device (best of 3 after compiling). The choice: the fastest candidate with RMS difference
-< 0.02 rad, penetration < 5 mm and no non-finite state.
+< 0.02 rad, penetration within 5 mm of the reference setting's (the soft default contact, solref 0.02 s,
+lets the heel/toe spheres sink ~2 cm at impacts even at 0.5 ms), and no non-finite state.
 """
 
 from __future__ import annotations
@@ -35,6 +36,18 @@ CANDIDATES = [
     (0.005, 2, 4),
     (0.005, 4, 8),
 ]
+
+
+RULE = "fastest with rms < 0.02 rad vs the reference, penetration < the reference setting's + 5 mm, finite"
+
+
+def choose(rows: list[dict]) -> list[dict]:
+    """Candidates passing RULE (rows[0] is the reference setting)."""
+    pen0 = rows[0]["max_penetration_mm_while_up"]
+    return [
+        r for r in rows[1:]
+        if r["finite"] and r["rms_hip_knee_diff_vs_reference_rad"] < 0.02 and r["max_penetration_mm_while_up"] < pen0 + 5.0
+    ]
 
 
 def main(argv=None) -> int:
@@ -119,7 +132,7 @@ def main(argv=None) -> int:
         }
         rows.append(row)
         print(json.dumps(row), flush=True)
-    ok = [r for r in rows[1:] if r["finite"] and r["rms_hip_knee_diff_vs_reference_rad"] < 0.02 and r["max_penetration_mm_while_up"] < 5.0]
+    ok = choose(rows)
     choice = max(ok, key=lambda r: r["env_steps_per_s"]) if ok else None
     print("choice:", json.dumps(choice))
     out_dir = pathlib.Path(args.out)
@@ -131,7 +144,7 @@ def main(argv=None) -> int:
         "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "device": device, "reference_setting": REFERENCE, "batch": args.batch, "seconds": args.seconds,
         "reference": ref_src, "conditions": base, "rows": rows,
-        "rule": "fastest with rms < 0.02 rad, penetration < 5 mm, finite", "choice": choice,
+        "rule": RULE, "choice": choice,
     }, indent=1))
     print(f"wrote {path}")
     return 0
