@@ -71,9 +71,14 @@ class WalkerModelConfig:
     joint_damping_nms_per_rad: float = 0.5  # hip/knee viscous friction (the method's Fv)
     contact_radius_m: float = 0.02  # heel/toe spheres
     friction: float = 1.0
+    # heel/toe contact time constant (MuJoCo solref[0]); 0.02 s is MuJoCo's default. Stiffer (e.g. 0.005 s,
+    # >= 2 physics steps) sinks less at heel strike (measured: ~2-4 cm at 0.02 s), see docs/envs.md.
+    contact_timeconst_s: float = 0.02
     leg_offset_y_m: float = 0.09  # lateral offset of the legs (visual only: the model is planar)
 
     def validate(self) -> None:
+        if not (0.001 <= self.contact_timeconst_s <= 0.1):
+            raise WalkerModelError(f"walker model: contact_timeconst_s = {self.contact_timeconst_s!r}, expected 0.001..0.1 s")
         if not (0.001 <= self.contact_radius_m <= 0.1):
             raise WalkerModelError(f"walker model: contact_radius_m = {self.contact_radius_m!r}, expected 0.001..0.1 m")
         for name in ("ankle_range_rad", "hip_range_rad", "knee_range_rad"):
@@ -238,6 +243,7 @@ def build_spec(
             ft.add_geom(
                 name=f"{part}_{side}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[x, 0, -ah + r], size=[r, 0, 0],
                 contype=0, conaffinity=1, condim=3, friction=[config.friction, 0.005, 0.0001], rgba=[0.2, 0.2, 0.2, 1],
+                solref=[config.contact_timeconst_s, 1.0],
             )
             ft.add_site(name=f"{part}_{side}", pos=[x, 0, -ah + r], size=[0.005, 0, 0])
         ft.add_site(name=f"ankle_{side}", pos=[0, 0, 0], size=[0.01, 0, 0])

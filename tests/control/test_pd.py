@@ -57,3 +57,25 @@ def test_gravity_compensation_equals_mujoco_generalised_gravity(pose):
     )
     dofs = [m.jnt_dofadr[j] for j in jid]
     np.testing.assert_allclose(np.asarray(tau), d.qfrc_bias[dofs], rtol=1e-4, atol=1e-3)
+
+
+@pytest.mark.parametrize("q", [(0.3, 0.6), (-0.2, 0.1), (0.5, 1.1)])
+def test_gravity_compensation_matches_two_link_model(q):
+    """Trunk upright, one leg: the MJX-state compensation equals the dynamics helper's two-link G(q)
+    up to the foot's forward CoM offset (the two-link model keeps the foot on the shank axis): < 1 N*m."""
+    from gait_mjx.dynamics.two_link import gravity, leg_params
+
+    seg = body_segments(1.70, 70.0)
+    m = build_model(seg)
+    d = mujoco.MjData(m)
+    d.qpos[1] = 1.5
+    d.qpos[3], d.qpos[4] = q
+    mujoco.mj_forward(m, d)
+    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in ("hip_r", "knee_r")]
+    bid = [m.jnt_bodyid[j] for j in jid]
+    tau = leg_gravity_torque(
+        jnp.asarray(d.subtree_com[bid]), jnp.asarray(m.body_subtreemass[bid]), jnp.asarray(d.xanchor[jid]),
+        jnp.asarray(d.xaxis[jid]), jnp.asarray(m.opt.gravity),
+    )
+    g = gravity(leg_params(seg, include_foot=True), jnp.asarray(q))
+    np.testing.assert_allclose(np.asarray(tau), np.asarray(g), atol=1.0)
