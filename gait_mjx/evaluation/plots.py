@@ -235,7 +235,9 @@ def cycle_overlay(
     title: str = "",
 ) -> pathlib.Path:
     """Angles over the gait cycle (0..100 % from right foot strike): mean +- sd of each controller's kept
-    cycles (between its own simulated strikes) and the reference over its own cycle (phase 0..1)."""
+    cycles (between its own simulated strikes), the reference over the same time windows (what the RMSE
+    compares) and the reference over its own phase 0..1 (the gap between the two reference curves is the
+    offset of the simulated foot strike from the reference's)."""
     plt = _plt()
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
     pct = np.linspace(0, 100, 101)
@@ -249,7 +251,9 @@ def cycle_overlay(
             if cyc.size == 0:
                 continue
             if not drew_ref:
-                ax.plot(pct, _reference_cycle(rec, j), color=COLORS["reference"], ls="--", lw=1.6, label="reference")
+                ref = _normalise_cycles(np.degrees(rec["q_ref"][:, j]), rng, dt)
+                ax.plot(pct, ref.mean(0), color=COLORS["reference"], ls="--", lw=1.6, label="reference, same cycles (what RMSE compares)")
+                ax.plot(pct, _reference_cycle(rec, j), color="0.55", ls=":", lw=1.4, label="reference over its own phase")
                 drew_ref = True
             m, sd = cyc.mean(0), cyc.std(0)
             ax.plot(pct, m, color=COLORS.get(ctrl), lw=1.2, label=f"{LABELS.get(ctrl, ctrl)} ({len(cyc)} cycles)")
@@ -357,19 +361,21 @@ def rmse_comparison(summary: Mapping[str, Any], path: pathlib.Path) -> pathlib.P
 
 def robustness(rob: Mapping[str, Any], path: pathlib.Path) -> pathlib.Path:
     """RMSE change (%) against the nominal mass for each mass scale; the method's +8 % / +10 % bounds.
+    One colour per subject; solid = policy, dotted = PD.
 
     ``rob``: {subject_id: {controller: {str(scale): {"change_pct": {"hip": x, "knee": y}, "fell": bool}}}}.
     """
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    cmap = plt.get_cmap("tab10")
     for ax, joint in zip(axes, ("hip", "knee")):
-        for sid, by_ctrl in rob.items():
+        for n_s, (sid, by_ctrl) in enumerate(rob.items()):
             for ctrl, by_scale in by_ctrl.items():
                 sc = sorted(by_scale, key=float)
                 y = [(by_scale[s].get("change_pct") or {}).get(joint) for s in sc]
                 y = [np.nan if v is None else v for v in y]
-                ax.plot([float(s) for s in sc], y, marker="o", ms=3, lw=1, color=COLORS.get(ctrl), alpha=0.7,
-                        ls="-" if ctrl == "policy" else ":", label=f"{sid} {ctrl}")
+                ax.plot([float(s) for s in sc], y, marker="o" if ctrl == "policy" else "s", ms=3, lw=1.2 if ctrl == "policy" else 1.0,
+                        color=cmap(n_s % 10), alpha=0.85, ls="-" if ctrl == "policy" else ":", label=f"{sid} {ctrl}")
                 fell = [float(s) for s in sc if by_scale[s].get("fell")]
                 if fell:
                     ax.plot(fell, [0] * len(fell), "x", color="tab:red", ms=8, label="fell (no RMSE change)")

@@ -65,7 +65,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     P = results["protocol"]
     subj = results["subjects"]
     L: list[str] = []
-    L.append(f"# Evaluation of `{results.get('run_dir', '?')}`")
+    L.append(f"# Evaluation of `{results.get('run_dir') or results.get('reference_source') or '?'}`")
     L.append("")
     L.append(
         f"Deterministic rollouts (no exploration noise, no auto-reset) of the trained policy (**PD + DDPG residual**) "
