@@ -147,12 +147,14 @@ def _check_compatible(env, policy) -> None:
         )
 
 
-def reference_heights(subject, phase: np.ndarray) -> np.ndarray:
-    """Reference hip and ankle heights [T, 3] of ``subject`` at ``phase`` [T] (NumPy Fourier evaluation)."""
-    from gait_mjx.data.fourier import design_matrix
+def reference_heights(subject, phase: np.ndarray, coeffs: np.ndarray | None = None) -> np.ndarray:
+    """Reference hip and ankle heights [T, 3] at ``phase`` [T] (NumPy Fourier evaluation) from ``coeffs``
+    [3, 2H+1], by default the subject's measured ones."""
+    from gait_mjx.data.fourier import design_matrix, n_harmonics
 
-    a = design_matrix(np.asarray(phase, np.float64), subject.harmonics)
-    return a @ np.asarray(subject.height_coeffs).T
+    c = np.asarray(subject.height_coeffs if coeffs is None else coeffs, np.float64)
+    a = design_matrix(np.asarray(phase, np.float64), n_harmonics(c.shape[-1]))
+    return a @ c.T
 
 
 def _rmse_pair(m: dict | None, joint: str):
@@ -209,8 +211,10 @@ def evaluate(
     records: dict[tuple[str, float, str], Record] = {}
     for r in rollouts:
         for i, slot in enumerate(r.slots):
+            hc = getattr(r.env.combination_sys(slot["combination"]), "height_coeffs", None)
             records[(slot["subject_id"], slot["mass_scale"], slot["controller"])] = Record(
-                r.walker(i), r.dt, model=r.env.mj_models[slot["combination"]]
+                r.walker(i), r.dt, model=r.env.mj_models[slot["combination"]],
+                height_coeffs=None if hc is None else np.asarray(hc, np.float64),
             )
     results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
     results["protocol"]["deterministic_reset"] = deterministic_reset
@@ -240,6 +244,7 @@ class Record:
     dt: float
     model: Any = None
     metrics: dict[str, Any] | None = None
+    height_coeffs: np.ndarray | None = None  # the env's reference heights (what its reward compares), if it has them
 
 
 def assemble(
@@ -425,8 +430,13 @@ def _figures(results, records, by_id, out_dir: pathlib.Path, run_dir, log) -> di
         f["errors"] = str(plots.tracking_error(recs, dt, fig_dir / f"{sid}_errors.png", title))
         f["torques"] = str(plots.torques(recs, dt, fig_dir / f"{sid}_torques.png", title, kept))
         f["limit_cycles"] = str(plots.limit_cycles(recs, dt, fig_dir / f"{sid}_limit_cycles.png", kept, title))
-        ref_h = reference_heights(by_id[sid], recs["policy"]["phase"])
-        f["heights"] = str(plots.heights(recs, dt, fig_dir / f"{sid}_heights.png", ref_h, title))
+        measured = reference_heights(by_id[sid], recs["policy"]["phase"])
+        hc = records[(sid, NOMINAL, "policy")].height_coeffs
+        if hc is not None and not np.allclose(hc, by_id[sid].height_coeffs):
+            ref_h = reference_heights(by_id[sid], recs["policy"]["phase"], hc)
+            f["heights"] = str(plots.heights(recs, dt, fig_dir / f"{sid}_heights.png", ref_h, title, measured_heights=measured))
+        else:
+            f["heights"] = str(plots.heights(recs, dt, fig_dir / f"{sid}_heights.png", measured, title))
         figs["subjects"][sid] = f
     figs["overall"]["rmse_comparison"] = str(plots.rmse_comparison(results["subjects"], fig_dir / "rmse_comparison.png"))
     rob = results.get("robustness") or {}

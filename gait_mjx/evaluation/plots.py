@@ -279,8 +279,11 @@ def heights(
     path: pathlib.Path,
     ref_heights: np.ndarray | None = None,
     title: str = "",
+    measured_heights: np.ndarray | None = None,
 ) -> pathlib.Path:
-    """Hip height and both ankle heights over time; ``ref_heights`` [T, 3] (hip_z, ankle_r_z, ankle_l_z) dashed."""
+    """Hip height and both ankle heights over time; ``ref_heights`` [T, 3] (hip_z, ankle_r_z, ankle_l_z) dashed:
+    the heights the reward compares with; ``measured_heights`` (the reference file's, from markers) dotted
+    when they are not the same."""
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(16, 3.6), sharex=True)
     names = ("hip", "right ankle", "left ankle")
@@ -290,7 +293,11 @@ def heights(
         t = _time(first, dt)
         if ref_heights is not None:
             nr = _ref_len(records)
-            ax.plot(t[:nr], ref_heights[:nr, col], color=COLORS["reference"], ls="--", lw=1.4, label="reference")
+            ax.plot(t[:nr], ref_heights[:nr, col], color=COLORS["reference"], ls="--", lw=1.4,
+                    label="reference" if measured_heights is None else "reference (the reward's)")
+        if measured_heights is not None:
+            nr = _ref_len(records)
+            ax.plot(t[:nr], measured_heights[:nr, col], color="0.55", ls=":", lw=1.3, label="measured (reference file)")
         for ctrl, rec in records.items():
             n = _valid(rec)
             y = rec["hip_height_m"] if col == 0 else rec["ankle_heights_m"][:, col - 1]
