@@ -3,9 +3,12 @@
     .venv/bin/python experiments/compare_pd.py --run-dir runs/default [--walkers 8] [--seconds 10] [--out FILE]
 
 Deterministic: both controllers start from the same reset states (same keys, same subjects and mass
-scales as the run); the policy acts without noise. Per controller it reports the hip and knee tracking
-RMSE (rad, over the 4 hip/knee joints' steps while the walker is up), the time until a fall (s), the
-fraction of walkers up at the end, and the mean return. JSON goes to --out (default
+scales as the run); the policy acts without noise. Per controller it reports the tracking RMSE while the
+walker is up (rad): ``rmse_hip_rad`` / ``rmse_knee_rad`` = mean over walkers of each walker's RMSE over
+both legs, ``rmse_hipknee_rad`` = pooled over all up-steps of all walkers and the 4 hip/knee joints; the
+same pooled RMSE over the steps where *both* controllers' walkers are still up
+(``rmse_hipknee_rad_common_window``: same instants, same states at the start); the time until a fall (s),
+the fraction of walkers up at the end, the mean return and the RMS torque. JSON goes to --out (default
 experiments/results/compare_pd_<run>.json).
 """
 

@@ -50,6 +50,13 @@ def _enable_compile_cache() -> None:
             pass
 
 
+def _flat_config(cfg) -> dict:
+    from gait_mjx.config import to_dict
+    from gait_mjx.training.config import _flat
+
+    return _flat(to_dict(cfg))
+
+
 def main(args: argparse.Namespace) -> int:
     import warnings
 
@@ -67,6 +74,7 @@ def main(args: argparse.Namespace) -> int:
         build_config,
         config_fingerprint,
         default_config_name,
+        RESUMABLE_KEYS,
         incompatible_differences,
     )
     from gait_mjx.training.logging import RunLogger
@@ -141,19 +149,23 @@ def main(args: argparse.Namespace) -> int:
         import orbax.checkpoint as ocp
 
         ckpt_meta = ck.manager.restore(existing_epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        if ckpt_meta.get("fingerprint") != fingerprint:
-            raise CheckpointError(
-                f"{run_dir}/checkpoints/{existing_epoch} was saved under another config (fingerprint "
-                f"{ckpt_meta.get('fingerprint')} != {fingerprint}: config.json edited?); not resuming"
-            )
+        ck.close()
         done = stop_reason(budget, int(ckpt_meta["env_steps"]), ckpt_meta.get("episodes", [0]),
                            [np.nan if x is None else x for x in ckpt_meta.get("episode_return", [None])])
         if done:
             print(f"{run_dir}: training is finished ({done}; epoch {ckpt_meta['epoch']}, {ckpt_meta['env_steps']} env steps). "
                   f"Nothing to do; evaluate it with: gait-mjx eval --run-dir {run_dir}")
-            ck.close()
             return 0
-        ck.close()
+        if ckpt_meta.get("fingerprint") != fingerprint:
+            saved = ckpt_meta.get("config") or {}
+            now = _flat_config(cfg)
+            keys = sorted(k for k in set(saved) | set(now) if saved.get(k, "<absent>") != now.get(k, "<absent>")
+                          and k not in RESUMABLE_KEYS)
+            detail = f"differs in {', '.join(keys[:8])}" if saved else "differs (config.json edited, or the code's defaults changed)"
+            raise CheckpointError(
+                f"{run_dir}/checkpoints/{existing_epoch} was saved under another config: the config now {detail}; "
+                "not resuming (use another --run-dir for a new run)"
+            )
 
     t_build = time.monotonic()
     trainer = make_trainer(cfg, subjects)
@@ -166,7 +178,7 @@ def main(args: argparse.Namespace) -> int:
         save_references(run_dir / "reference.json", subjects, source=str(ref_path))
 
     ck = Checkpointer(run_dir, cfg.run.keep_checkpoints, cfg.run.checkpoint_buffer)
-    meta = {"fingerprint": fingerprint, "config_name": cfg.name, "observation_size": trainer.observation_size,
+    meta = {"fingerprint": fingerprint, "config": _flat_config(cfg), "config_name": cfg.name, "observation_size": trainer.observation_size,
             "action_size": trainer.action_size, "num_trainings": trainer.num_trainings,
             "subjects": [s.subject_id for s in subjects]}
     if ckpt_meta is not None:
