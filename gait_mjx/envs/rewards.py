@@ -14,13 +14,16 @@ p_trunk     pitch^2 (trunk pitch from vertical; upright = 0)      rad^2        2
 r_survival  1 while not fallen                                    1            20
 p_zhip      (z_hip - z_hip_ref(phase))^2                          m^2          500
 p_za        sum_feet max(0, z_ankle_ref(phase) - z_ankle)^2        m^2          500
+            (z_ref: by default the walker's own hip/ankle heights in the reference pose, lowest heel/toe
+            on the floor - env config ``height_reference="model"``; "reference" uses the file's heights)
 p_pd        sum_{hip,knee x 2} (q - q_ref(phase))^2               rad^2        50
 p_effort    sum_i tau_i^2 (Eq. 28, eta = scale * dt)              (N*m)^2      1e-4
 =========== ===================================================== ============ =========================
 
 Scale of a 10 s episode (1000 steps at 100 Hz): a perfect tracker that walks at the subject's speed
 and stays up collects r_survival + r_speed = 200 + 200 = 400 minus its effort (hip/knee torques of
-~20-40 N*m rms: ~2-6) and small height/clearance terms: about 390. The stopping rule "mean over
+~20-40 N*m rms: ~2-6); with model-consistent height references its height/clearance terms are ~0:
+about 390. The stopping rule "mean over
 100 episodes > 250" then needs episodes that stay up most of the 10 s at roughly the right speed;
 a walker falling after t seconds scores at most 40 * t.
 """

@@ -81,6 +81,7 @@ from flax import struct
 from mujoco import mjx
 
 from gait_mjx.control.pd import ControlConfig, compose_torque, leg_gravity_torque, pd_torque
+from gait_mjx.data.fourier import fourier_eval
 from gait_mjx.data.reference import JOINTS, GaitReference, ReferenceError, SubjectReference, reference_state
 from gait_mjx.envs import rewards as R
 from gait_mjx.envs.anthropometry import body_segments
@@ -134,6 +135,10 @@ class WalkerEnvConfig:
     support: SupportConfig = SupportConfig()
     episode_length_s: float = 10.0
     min_harmonics: int = 3
+    # where p_zhip / p_za take their reference heights: "model" = the walker's own hip and ankle heights
+    # when it holds the reference pose with the lowest heel/toe on the floor (zero for a perfect tracker);
+    # "reference" = the heights measured in the reference file (markers; 2-8 cm off the model's geometry)
+    height_reference: str = "model"
 
     @property
     def episode_length_steps(self) -> int:
@@ -149,6 +154,8 @@ class WalkerEnvConfig:
             raise EnvConfigError(f"support.fraction = {self.support.fraction!r}, expected 0 <= f < 1")
         if self.episode_length_s <= 0:
             raise EnvConfigError(f"episode_length_s = {self.episode_length_s!r} must be > 0")
+        if self.height_reference not in ("model", "reference"):
+            raise EnvConfigError(f"height_reference = {self.height_reference!r}, expected 'model' or 'reference'")
         if self.reset.root_velocity not in ("stance_foot", "speed"):
             raise EnvConfigError(f"reset.root_velocity = {self.reset.root_velocity!r}, expected 'stance_foot' or 'speed'")
         if self.reward.speed_sigma_mps <= 0:
@@ -170,6 +177,7 @@ class WalkerSys:
     subject_index: jax.Array
     leg_length_m: jax.Array
     body_mass_kg: jax.Array  # of the (scaled) model
+    height_coeffs: jax.Array  # [3, 2H+1] Fourier coefficients of (hip, ankle_r, ankle_l) heights used by the reward
 
 
 # Static fields of mjx.Model that may differ between subjects but are unused by this model (no height
@@ -253,6 +261,7 @@ class WalkerEnv(Env):
         site = lambda n: name2id(mujoco.mjtObj.mjOBJ_SITE, n)
         self._contact_sites = np.array([site(n) for n in ("heel_r", "toe_r", "heel_l", "toe_l")])
         self._ankle_sites = np.array([site("ankle_r"), site("ankle_l")])
+        self._hip_site = site("hip")
         self._nonfoot_sites = np.array([site("knee_r"), site("knee_l"), site("head")])
         self._pelvis = name2id(mujoco.mjtObj.mjOBJ_BODY, "pelvis")
         self._radius = float(config.model.contact_radius_m)
@@ -261,6 +270,10 @@ class WalkerEnv(Env):
         self._phys_dt = float(config.sim.timestep_s)
 
         mjx_models = _unify_static([mjx.put_model(m, impl="jax") for m in self.mj_models])
+        if config.height_reference == "model":
+            hcoeffs = [self._model_heights(c) for c in range(len(self.combinations))]
+        else:
+            hcoeffs = [np.asarray(self.subjects[i].height_coeffs) for i, _ in self.combinations]
         refs = [GaitReference.from_subject(s) for s in self.subjects]
         self._sys_list = [
             WalkerSys(
@@ -270,10 +283,36 @@ class WalkerEnv(Env):
                 subject_index=jnp.asarray(i, jnp.int32),
                 leg_length_m=jnp.asarray(segs[c].leg_length_m, jnp.float32),
                 body_mass_kg=jnp.asarray(float(self.mj_models[c].body_mass.sum()), jnp.float32),
+                height_coeffs=jnp.asarray(hcoeffs[c], jnp.float32),
             )
             for c, (i, k) in enumerate(self.combinations)
         ]
         self.sys = self._sys_list[0]
+
+    def _model_heights(self, c: int, n: int = 100) -> np.ndarray:
+        """Fourier coefficients [3, 2H+1] of the model's hip and ankle heights in the reference pose
+        (lowest heel/toe sphere on the floor) over one cycle, for combination ``c``."""
+        from gait_mjx.data.fourier import fit_fourier
+
+        m = self.mj_models[c]
+        d = mujoco.MjData(m)
+        s = self.subjects[self.combinations[c][0]]
+        coeffs = np.asarray(s.joint_coeffs, np.float64)
+        h = s.harmonics
+        phases = np.arange(n) / n
+        w = 2.0 * np.pi * np.arange(1, h + 1)
+        out = []
+        for p in phases:
+            q = coeffs[:, 0] + (coeffs[:, 1 : h + 1] * np.cos(w * p) + coeffs[:, h + 1 :] * np.sin(w * p)).sum(-1)
+            d.qpos[:] = 0.0
+            d.qpos[self._joints_q] = q
+            d.qpos[1] = m.qpos0[1]
+            mujoco.mj_kinematics(m, d)
+            bottom = d.site_xpos[self._contact_sites, 2].min() - self._radius
+            hip = d.site_xpos[self._hip_site, 2] - bottom
+            ank = d.site_xpos[self._ankle_sites, 2] - bottom
+            out.append([hip, ank[0], ank[1]])
+        return fit_fourier(phases, np.array(out), h)
 
     # ------------------------------------------------------------------ brax Env API
     @property
@@ -469,6 +508,7 @@ class WalkerEnv(Env):
         tau_last = taus[-1]
         phase = jnp.mod(phase0 + self._dt * rate, 1.0).astype(jnp.float32)
         rs = reference_state(sys.ref, phase)
+        z_ref, _, _ = fourier_eval(sys.height_coeffs, phase)
         done = self._fallen(sys, d).astype(jnp.float32)
 
         ankle_z = d.site_xpos[self._ankle_sites, 2]
@@ -476,8 +516,8 @@ class WalkerEnv(Env):
             "r_speed": R.r_speed(d.qvel[0], sys.ref.speed_mps, cfg.reward.speed_sigma_mps),
             "p_trunk": R.p_trunk(d.qpos[2]),
             "r_survival": R.r_survival(done),
-            "p_zhip": R.p_zhip(d.qpos[1], rs.heights[0]),
-            "p_za": R.p_za(ankle_z, rs.heights[1:3]),
+            "p_zhip": R.p_zhip(d.qpos[1], z_ref[0]),
+            "p_za": R.p_za(ankle_z, z_ref[1:3]),
             "p_pd": R.p_pd(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref]),
             "p_effort": jnp.sum(tau_sq) / self._substeps,  # Eq. 28 over the control step (mean tau^2)
         }

@@ -179,3 +179,15 @@ def test_config_round_trip_and_overrides():
     assert cfg.reward.p_pd == 2.5 and cfg.support.fraction == 0.2 and cfg.control.residual_scale_nm == 0
     assert from_dict(WalkerEnvConfig, to_dict(cfg)) == cfg
     assert cfg.episode_length_steps == 1000
+
+
+def test_reward_heights_follow_the_model_in_the_reference_pose(single_env, single_fns):
+    """height_reference='model': at reset (reference pose, lowest heel/toe on the floor) the hip is at
+    its reward reference height, so a perfect tracker pays no p_zhip."""
+    from gait_mjx.data.fourier import fourier_eval
+
+    reset, _ = single_fns
+    for k in range(3):
+        s = reset(jax.random.PRNGKey(10 + k))
+        z_ref, _, _ = fourier_eval(single_env.sys.height_coeffs, s.info["phase"])
+        assert abs(float(s.pipeline_state.qpos[1]) - float(z_ref[0])) < 0.02  # reset noise +-0.02 rad
