@@ -40,6 +40,8 @@ slice         n    content
 Reward (per control step; terms and default scales in ``gait_mjx.envs.rewards``)
     Q = r_speed - p_trunk + r_survival - p_zhip - p_za - p_pd - p_effort (Eq. 27; p_effort Eq. 28);
     ``state.metrics["reward/<term>"]`` holds each signed, scaled contribution (they sum to the reward).
+    p_zhip / p_za compare with ``WalkerSys.height_coeffs``: by default (``height_reference="model"``) the
+    walker's own hip/ankle heights in the reference pose with the lowest heel/toe on the floor.
 
 Reset (reference state initialisation)
     phase ~ U[0, 1) (``reset.random_phase``; else 0); joint angles (hip, knee, ankle, trunk pitch) and
@@ -343,12 +345,27 @@ class WalkerEnv(Env):
         """brax ``randomization_fn`` spreading the combinations over ``num_envs`` slots (i -> i % n).
 
         Returns None for a single subject and mass scale. Leaves that are equal across combinations keep
-        in_axes None (not copied per env)."""
+        in_axes None (not copied per env). The returned ``fn(sys, rng=None)`` also takes brax trainers'
+        ``rng`` keyword (its leading size then sets the batch)."""
         n = len(self._sys_list)
         if n == 1:
             return None
         if num_envs < 1:
             raise EnvConfigError(f"randomization_fn: num_envs = {num_envs!r} must be >= 1")
+        cache: dict[int, tuple[WalkerSys, WalkerSys]] = {num_envs: self._batched_sys(num_envs)}
+
+        def fn(_sys: WalkerSys, rng: jax.Array | None = None) -> tuple[WalkerSys, WalkerSys]:
+            # brax's own trainers call randomization_fn(sys, rng=keys[num_envs_per_device]); the keys only
+            # tell the batch size here (the layout is deterministic)
+            n_envs = num_envs if rng is None else int(np.shape(rng)[0])
+            if n_envs not in cache:
+                cache[n_envs] = self._batched_sys(n_envs)
+            return cache[n_envs]
+
+        return fn
+
+    def _batched_sys(self, num_envs: int) -> tuple[WalkerSys, WalkerSys]:
+        n = len(self._sys_list)
         flat = [jax.tree_util.tree_flatten(s) for s in self._sys_list]
         treedef = flat[0][1]
         for _, td in flat[1:]:
@@ -365,13 +382,7 @@ class WalkerEnv(Env):
             else:
                 out_leaves.append(jnp.asarray(np.stack(arrs)[idx]))
                 axes.append(0)
-        sys_v = jax.tree_util.tree_unflatten(treedef, out_leaves)
-        in_axes = jax.tree_util.tree_unflatten(treedef, axes)
-
-        def fn(_sys: WalkerSys) -> tuple[WalkerSys, WalkerSys]:
-            return sys_v, in_axes
-
-        return fn
+        return jax.tree_util.tree_unflatten(treedef, out_leaves), jax.tree_util.tree_unflatten(treedef, axes)
 
     def combination_of_slot(self, num_envs: int) -> np.ndarray:
         """Combination index of each of ``num_envs`` slots (as ``randomization_fn`` lays them out)."""

@@ -191,3 +191,12 @@ def test_reward_heights_follow_the_model_in_the_reference_pose(single_env, singl
         s = reset(jax.random.PRNGKey(10 + k))
         z_ref, _, _ = fourier_eval(single_env.sys.height_coeffs, s.info["phase"])
         assert abs(float(s.pipeline_state.qpos[1]) - float(z_ref[0])) < 0.02  # reset noise +-0.02 rad
+
+
+def test_randomization_fn_accepts_brax_trainer_rng(env):
+    """brax's trainers call randomization_fn(sys, rng=keys): the keys' count sets the batch."""
+    fn = env.randomization_fn(BATCH)
+    sys_v, axes = fn(env.sys, rng=jax.random.split(jax.random.PRNGKey(0), 12))
+    assert np.asarray(sys_v.mass_scale).shape == (12,)
+    sys_8, _ = fn(env.sys)
+    assert np.asarray(sys_8.mass_scale).shape == (BATCH,)
