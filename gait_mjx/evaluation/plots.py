@@ -307,9 +307,10 @@ def heights(
         ax.set_xlabel("time (s)")
         ax.set_ylabel("height above floor (m)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    h, l = axes[0].get_legend_handles_labels()
+    fig.legend(h, l, loc="lower center", ncol=len(l), fontsize=8, bbox_to_anchor=(0.5, -0.03))
     fig.suptitle(f"{title} hip and foot (ankle) heights".strip())
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, path)
 
 
