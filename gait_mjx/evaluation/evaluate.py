@@ -302,6 +302,12 @@ def assemble(
         results["subjects"][sid] = entry
         for ctrl in ("policy", "pd"):
             m = entry[ctrl]
+            ratio = m.get("speed_ratio")
+            if ratio is not None and not (0.5 <= ratio <= 1.5):
+                results["notes"].append(
+                    f"{sid} / {ctrl}: walks at {m['speed_mps']:.2f} m/s against the subject's {s.speed_mps:.2f} m/s "
+                    f"({100 * ratio:.0f} %) - not the subject's gait, whatever its tracking numbers say"
+                )
             if not m["cycles"]["enough"]:
                 why = f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "too few foot strikes"
                 results["notes"].append(

@@ -118,3 +118,13 @@ def test_training_curve_from_metrics_jsonl(tmp_path):
     (tmp_path / "empty.jsonl").write_text(json.dumps({"epoch": 1}) + "\n")
     assert plots.training_curve(tmp_path / "empty.jsonl", tmp_path / "none.png") is None
     assert plots.training_curve(tmp_path / "missing.jsonl", tmp_path / "none.png") is None
+
+
+def test_a_walker_going_the_wrong_way_gets_a_note():
+    a = synthetic_reference("a")
+    back = _record(a, 0.02, 0.0)
+    back["forward_velocity_mps"] = -back["forward_velocity_mps"]
+    recs = {("a", 1.0, "policy"): E.Record(back, DT), ("a", 1.0, "pd"): E.Record(_record(a, 0.05, 0.02), DT)}
+    res = E.assemble(recs, [a], ["a"], (1.0,))
+    assert any("a / policy: walks at -1.20 m/s" in n for n in res["notes"])
+    assert not any("a / pd: walks" in n for n in res["notes"])
