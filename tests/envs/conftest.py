@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+from gait_mjx.config import apply_overrides
 from gait_mjx.envs.synthetic import synthetic_subjects
 from gait_mjx.envs.walker_env import WalkerEnv, default_env_config, wrap_for_training
 
@@ -20,9 +21,13 @@ def subjects():
     return synthetic_subjects(3)
 
 
+SUPPORT = 0.3  # the batched env carries 30 % body-weight support (tested there; default is off)
+
+
 @pytest.fixture(scope="session")
 def env(subjects):
-    return WalkerEnv(default_env_config(), subjects, mass_scales=(0.95, 1.05))
+    cfg = apply_overrides(default_env_config(), [f"support.fraction={SUPPORT}"])
+    return WalkerEnv(cfg, subjects, mass_scales=(0.95, 1.05))
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,7 @@ from gait_mjx.envs.walker_env import (
 )
 from gait_mjx.envs.walker_model import WalkerModelError
 
-from .conftest import BATCH, EPISODE
+from .conftest import BATCH, EPISODE, SUPPORT
 
 
 def test_shapes_and_sizes(env, batched, batched_state):
@@ -130,14 +130,16 @@ def test_termination_on_fall(single_env, single_fns):
     assert float(s3.done) == 1.0 and np.all(np.isfinite(np.asarray(s3.obs))) and np.isfinite(float(s3.reward))
 
 
-def test_body_weight_support_force(subjects):
-    cfg = default_env_config()
-    cfg = dataclasses.replace(cfg, support=dataclasses.replace(cfg.support, fraction=0.3))
-    env = WalkerEnv(cfg, subjects[:1])
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    f = np.asarray(s.pipeline_state.xfrc_applied)
-    assert f[env._pelvis, 2] == pytest.approx(0.3 * subjects[0].mass_kg * 9.81, rel=1e-5)
-    assert np.count_nonzero(f) == 1
+def test_body_weight_support_force(env, batched_state, single_fns, single_env):
+    """support.fraction * m * g upward at the HAT (pelvis body) only; none in the default config."""
+    f = np.asarray(batched_state.pipeline_state.xfrc_applied)  # [B, nbody, 6]
+    combo = env.combination_of_slot(BATCH)
+    expect = np.array([SUPPORT * env.mj_models[c].body_mass.sum() * 9.81 for c in combo])
+    np.testing.assert_allclose(f[:, env._pelvis, 2], expect, rtol=1e-5)
+    assert np.count_nonzero(f) == BATCH
+    reset, _ = single_fns
+    assert single_env.config.support.fraction == 0.0
+    assert np.count_nonzero(np.asarray(reset(jax.random.PRNGKey(0)).pipeline_state.xfrc_applied)) == 0
 
 
 def test_walker_signals(single_env, single_fns):
