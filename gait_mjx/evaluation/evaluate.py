@@ -294,9 +294,6 @@ def assemble(
         for ctrl in ("policy", "pd"):
             m = dict(records[(sid, NOMINAL, ctrl)].metrics)
             m["falls"] = int(m["fell"])
-            if m.get("rmse_rad") is None:
-                m["torque_range_nm"] = None
-                m["torque_rate_rms"] = None
             entry[ctrl] = m
         entry["comparison"] = _compare(entry["policy"], entry["pd"])
         results["subjects"][sid] = entry
@@ -356,6 +353,8 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
         rng: dict[str, list[float]] = {}
         for m in ms:
             for k, v in (m.get("torque_range_nm") or {}).items():
+                if v is None:
+                    continue
                 rng[k] = [min(rng[k][0], v[0]), max(rng[k][1], v[1])] if k in rng else list(v)
         o["torque_range_nm"] = rng
         rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]

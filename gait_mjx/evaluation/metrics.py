@@ -314,8 +314,17 @@ def walker_metrics(
             v = np.asarray(signals["forward_velocity_mps"], dtype=np.float64).reshape(T)
             out["speed_mps"] = float(np.mean(v[a0:b1]))
         out["stride_time_s"] = _ms(np.array([(b - a) * dt for a, b in kept]))
-    else:
-        out["rmse_rad"] = None
+    else:  # no stable cycle: the same keys, without values (null in JSON)
+        keys = tuple(LEG_GROUPS) + TRACKED
+        names = ACTUATED[: tau.shape[1]]
+        out["rmse_rad"] = {k: None for k in keys}
+        out["rmse_deg"] = {k: None for k in keys}
+        out["max_error_rad"] = {k: None for k in keys}
+        out["torque_range_nm"] = {k: None for k in names + tuple(LEG_GROUPS)}
+        out["torque_rate_rms"] = {k: None for k in names + tuple(LEG_GROUPS) + ("all",)}
+        out["effort_nm2"] = None
+        out["speed_mps"] = None
+        out["stride_time_s"] = None
     # the whole usable record (transient included; up to a fall): comparable even without stable cycles
     rec: dict[str, Any] = {"duration_s": float(usable * dt)}
     if usable > 1:

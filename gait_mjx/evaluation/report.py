@@ -3,7 +3,8 @@
 ``metrics.json`` (format ``gait_mjx.eval/1``) holds at least, for every evaluated subject and
 controller (``policy`` = PD + DDPG residual, ``pd`` = the same PD with the residual off):
 
-    subjects.<id>.<controller>.rmse_rad.<joint> = [mean, sd]   over the kept stable cycles (rad)
+    subjects.<id>.<controller>.rmse_rad.<joint> = [mean, sd]   over the kept stable cycles (rad);
+                                                  null when the walker had no stable cycle
         joint: hip, knee (both legs averaged per cycle), hip_r, hip_l, knee_r, knee_l
     subjects.<id>.<controller>.falls             number of nominal rollouts that fell (0 or 1 per seed)
     subjects.<id>.<controller>.torque_range_nm   {<actuator>|hip|knee: [min, max]} over the kept cycles
@@ -132,7 +133,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
             fell = "yes at %.2f s" % m["fall_time_s"] if m.get("fell") else "no"
             L.append(
                 f"| {sid} | {'yes' if s.get('trained_on') else '**no**'} | {ctrl} | {_ms(r.get('hip'), 4)} | {_ms(r.get('knee'), 4)} | "
-                f"{_ms(d.get('hip'), 2)} | {_ms(d.get('knee'), 2)} | {_f(max(mx.values()) if mx else None)} | {_f(tr, 1)} | "
+                f"{_ms(d.get('hip'), 2)} | {_ms(d.get('knee'), 2)} | {_f(max([v for v in mx.values() if v is not None], default=None))} | {_f(tr, 1)} | "
                 f"{_f(m.get('effort_nm2'), 0)} | {_f(spd, 2)} ({_f(ref_spd, 2)}) | "
                 f"{_f((m.get('stride_time_s') or [None])[0], 2)} ({_f((s.get('reference') or {}).get('stride_time_s'), 2)}) | "
                 f"{(m.get('cycles') or {}).get('kept', 0)} | {fell} |"
@@ -314,10 +315,18 @@ def check_schema(doc: Mapping[str, Any]) -> list[str]:
             for key in ("falls", "torque_range_nm", "torque_rate_rms", "rmse_rad"):
                 if key not in m:
                     problems.append(f"subjects.{sid}.{ctrl}.{key}: missing")
-            r = m.get("rmse_rad")
-            if m.get("cycles", {}).get("kept", 0) > 0:
-                for j in JOINT_KEYS:
-                    v = (r or {}).get(j)
-                    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)):
-                        problems.append(f"subjects.{sid}.{ctrl}.rmse_rad.{j}: expected [mean, sd], got {v!r}")
+                elif key != "falls" and not isinstance(m[key], dict):
+                    problems.append(f"subjects.{sid}.{ctrl}.{key}: expected an object, got {m[key]!r}")
+            r = m.get("rmse_rad") if isinstance(m.get("rmse_rad"), dict) else {}
+            kept = m.get("cycles", {}).get("kept", 0) > 0
+            for j in JOINT_KEYS:
+                if j not in r:
+                    problems.append(f"subjects.{sid}.{ctrl}.rmse_rad.{j}: missing")
+                    continue
+                v = r[j]
+                ok = isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)
+                if kept and not ok:
+                    problems.append(f"subjects.{sid}.{ctrl}.rmse_rad.{j}: expected [mean, sd], got {v!r}")
+                if not kept and v is not None:
+                    problems.append(f"subjects.{sid}.{ctrl}.rmse_rad.{j}: no stable cycles, expected null, got {v!r}")
     return problems

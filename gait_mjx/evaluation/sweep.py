@@ -161,8 +161,8 @@ def table(result: dict[str, Any]) -> str:
 
     for k in sorted(groups, key=lambda k: (k[0], k[4], k[1], k[2], k[3])):
         g = groups[k]
-        hip = [(r["rmse_rad"] or {}).get("hip", [None])[0] for r in g]
-        knee = [(r["rmse_rad"] or {}).get("knee", [None])[0] for r in g]
+        hip = [((r["rmse_rad"] or {}).get("hip") or [None])[0] for r in g]
+        knee = [((r["rmse_rad"] or {}).get("knee") or [None])[0] for r in g]
         rec_h = [(r.get("record_rmse_rad") or {}).get("hip") for r in g]
         rec_k = [(r.get("record_rmse_rad") or {}).get("knee") for r in g]
         L.append(

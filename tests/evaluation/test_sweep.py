@@ -30,3 +30,12 @@ def test_gain_factors_must_be_non_negative():
         S._check_factors("kp scale", [1.0, -1.0])
     with pytest.raises(S.RolloutError, match="at least one"):
         S._check_factors("kd scale", [])
+
+
+def test_table_with_walkers_without_stable_cycles():
+    r = _row("a", 1.0, 0, 0.02, fell=True)
+    r["rmse_rad"] = {"hip": None, "knee": None}
+    r["walked_s"], r["record_rmse_rad"] = 0.8, {"hip": 0.2, "knee": 0.3}
+    res = {"format": S.FORMAT, "grid": {}, "rows": [r]}
+    line = [l for l in S.table(res).splitlines() if l.startswith("| a ")][0]
+    assert "| 0.80 | – | – | 0.200 / 0.300 |" in line
