@@ -100,6 +100,7 @@ def compare(run_dir, walkers: int = 8, seconds: float | None = None, seed: int =
         "seed": seed, "device": str(jax.devices()[0]), "policy": rl, "pd": pd,
         "rmse_hipknee_rad_common_window": common,
         "rmse_reduction_pct": 100.0 * (1.0 - rl["rmse_hipknee_rad"] / max(pd["rmse_hipknee_rad"], 1e-12)),
+        "rmse_reduction_pct_common_window": 100.0 * (1.0 - common["policy"] / max(common["pd"], 1e-12)),
         "eval_wall_s": time.time() - t0,
     }
     return res
@@ -122,7 +123,8 @@ def main(argv=None) -> int:
         print(f"{k:7s} RMSE hip {r['rmse_hip_rad']:.4f} knee {r['rmse_knee_rad']:.4f} hip+knee {r['rmse_hipknee_rad']:.4f} rad | "
               f"up {r['time_up_s']:.2f} s, {100 * r['fraction_up_at_end']:.0f}% at end | return {r['mean_return']:.1f} | torque rms {r['torque_rms_nm']:.1f} N*m")
     c = res["rmse_hipknee_rad_common_window"]
-    print(f"common window (both up): policy {c['policy']:.4f} vs PD {c['pd']:.4f} rad; reduction {res['rmse_reduction_pct']:.1f}% -> {out}")
+    print(f"hip+knee RMSE reduction {res['rmse_reduction_pct']:.1f}% (all up-steps); common window (both up): policy "
+          f"{c['policy']:.4f} vs PD {c['pd']:.4f} rad, reduction {res['rmse_reduction_pct_common_window']:.1f}% -> {out}")
     return 0
 
 

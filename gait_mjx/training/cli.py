@@ -200,7 +200,8 @@ def main(args: argparse.Namespace) -> int:
         ck.close()
     state = "finished" if res.finished else "stopped"
     r = res.last.get("_episode_return")
-    rtxt = "" if r is None else f", mean return of the last episodes {np.nanmean(np.asarray(r, dtype=float)):.1f}"
+    r = None if r is None else np.asarray(r, dtype=float)
+    rtxt = "" if r is None or not np.any(np.isfinite(r)) else f", mean return of the last episodes {np.nanmean(r):.1f}"
     print(f"{state}: {res.reason} (epoch {res.epoch}, {res.env_steps} env steps{rtxt}); checkpoint in {run_dir}/checkpoints")
     if not res.finished:
         print(f"continue with: gait-mjx train --run-dir {run_dir} --resume")
