@@ -285,6 +285,7 @@ def assemble(
                                         subject_stride_s=by_id[sid].stride_time_s)
 
     # nominal: per subject
+    no_cycles: list[str] = []
     for s in subjects:
         sid = s.subject_id
         entry: dict[str, Any] = {
@@ -306,11 +307,18 @@ def assemble(
                     f"({100 * ratio:.0f} %) - not the subject's gait, whatever its tracking numbers say"
                 )
             if not m["cycles"]["enough"]:
+                if m["cycles"]["kept"] == 0 and m["fell"]:
+                    no_cycles.append(f"{sid} {ctrl} ({m['fall_time_s']:.2f} s)")
+                    continue
                 why = f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "too few foot strikes"
                 results["notes"].append(
                     f"{sid} / {ctrl}: {m['cycles']['kept']} of {cycles.keep_cycles} stable cycles ({why}); its numbers "
                     f"are over the cycles found" + ("" if m["cycles"]["kept"] else " - none, so no tracking numbers")
                 )
+    if no_cycles:
+        results["notes"].append(
+            "fell before a stable cycle (no tracking numbers; see the whole-record table): " + ", ".join(no_cycles)
+        )
     trained_entries = {k: v for k, v in results["subjects"].items() if v["trained_on"]}
     results["overall"] = _overall(trained_entries or results["subjects"])
     results["overall"]["subjects"] = sorted(trained_entries or results["subjects"])
@@ -350,6 +358,7 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
         ms = [v[ctrl] for v in subjects.values()]
         o: dict[str, Any] = {"n": len(ms), "falls": int(sum(m["falls"] for m in ms))}
         o["rmse_rad"] = {j: M.pooled_mean_sd([(m.get("rmse_rad") or {}).get(j) for m in ms]) for j in ("hip", "knee") + M.TRACKED}
+        o["subjects_with_cycles"] = sum(1 for m in ms if (m.get("rmse_rad") or {}).get("hip") is not None)
         rng: dict[str, list[float]] = {}
         for m in ms:
             for k, v in (m.get("torque_range_nm") or {}).items():
@@ -368,6 +377,10 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
             h, k = v.get("hip"), v.get("knee")
             st.append(None if h is None or k is None else max(h, k))
         o["time_to_below_threshold_s"] = None if (not st or any(x is None for x in st)) else float(np.mean(st))
+        walked = [(m.get("record") or {}).get("duration_s") for m in ms]
+        walked = [w for w in walked if w is not None]
+        o["walked_s"] = float(np.mean(walked)) if walked else None
+        o["walked_min_s"] = float(np.min(walked)) if walked else None
         out[ctrl] = o
     # policy against PD over the subjects where both have stable cycles (paired)
     out["reduction_pct"], out["policy_better"] = {}, {}

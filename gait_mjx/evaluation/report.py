@@ -90,9 +90,15 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("| quantity | method (article) | ours: PD + DDPG | ours: PD only |")
     L.append("|---|---|---|---|")
+    def _n(ctrl):
+        o = ov.get(ctrl) or {}
+        return f" ({o.get('subjects_with_cycles', '?')} of {o.get('n', '?')} subjects)" if o.get("subjects_with_cycles") != o.get("n") else ""
+
     for j in ("hip", "knee"):
         mm, ms = METHOD["rmse_rad"][j]
-        L.append(f"| {j} RMSE (rad), mean ± sd over subjects | {mm:.3f} ± {ms:.3f} | {_ms((ov.get('policy') or {}).get('rmse_rad', {}).get(j), 4)} | {_ms((ov.get('pd') or {}).get('rmse_rad', {}).get(j), 4)} |")
+        L.append(f"| {j} RMSE (rad), mean ± sd over subjects | {mm:.3f} ± {ms:.3f} | "
+                 f"{_ms((ov.get('policy') or {}).get('rmse_rad', {}).get(j), 4)}{_n('policy')} | "
+                 f"{_ms((ov.get('pd') or {}).get('rmse_rad', {}).get(j), 4)}{_n('pd')} |")
     for j in ("hip", "knee"):
         red = (ov.get("reduction_pct") or {}).get(j)
         pb = (ov.get("policy_better") or {}).get(j) or {}
@@ -103,6 +109,9 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.append(f"| {j} torque range (N·m), all subjects | {lo:g} .. {hi:g} | {_rng((ov.get('policy') or {}).get('torque_range_nm', {}).get(j))} | {_rng((ov.get('pd') or {}).get('torque_range_nm', {}).get(j))} |")
     L.append(f"| torque-rate RMS (N·m/s), mean over subjects | lower than PD | {_f((ov.get('policy') or {}).get('torque_rate_rms'), 1)} | {_f((ov.get('pd') or {}).get('torque_rate_rms'), 1)} |")
     L.append(f"| time until error stays < {P['error_threshold_rad']} rad (s), worst joint, mean over subjects | \"fast transient\" | {_f((ov.get('policy') or {}).get('time_to_below_threshold_s'), 2)} | {_f((ov.get('pd') or {}).get('time_to_below_threshold_s'), 2)} |")
+    L.append(f"| time walked before a fall (s), mean (min) over subjects, of {P['duration_s']:.1f} s | 10 s | "
+             f"{_f((ov.get('policy') or {}).get('walked_s'), 1)} ({_f((ov.get('policy') or {}).get('walked_min_s'), 1)}) | "
+             f"{_f((ov.get('pd') or {}).get('walked_s'), 1)} ({_f((ov.get('pd') or {}).get('walked_min_s'), 1)}) |")
     L.append(f"| falls (nominal rollouts) | none in 10 s | {(ov.get('policy') or {}).get('falls', '–')} / {(ov.get('policy') or {}).get('n', '–')} | {(ov.get('pd') or {}).get('falls', '–')} / {(ov.get('pd') or {}).get('n', '–')} |")
     rob = results.get("robustness") or {}
     worst = rob.get("worst_change_pct_within_5pct") or {}
