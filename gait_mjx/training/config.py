@@ -48,8 +48,33 @@ class TrainConfig:
     run: RunConfig = dataclasses.field(default_factory=RunConfig)
 
 
+def rehab_env_config() -> WalkerEnvConfig:
+    """The walker as a rehabilitation robot holds it: the env the named configs train and evaluate on.
+
+    * 80 % body-weight support at the trunk's centre of mass and a trunk-pitch harness (300 N*m/rad,
+      30 N*m*s/rad), as treadmill gait trainers carry a patient. Without them the plain PD falls within
+      about 1 s for every subject (experiments/results/pd_baseline_cpu.json), and neither PD nor a residual
+      learnt on 2 CPU cores in 15 minutes walks 10 s; with them PD stays up (95 % of 10 s episodes) but
+      tracks with 0.08..0.19 rad RMSE, which is what the residual is to improve.
+    * p_pd (tracking, Eq. 27) scaled 500 per s instead of the env's 50, so that tracking error is worth as
+      much as survival: at 0.1 rad on each of the 4 joints it costs 0.2 per step, like r_survival. With 50
+      the residual learnt to stay up and keep speed but cut tracking error by only 10 % (26-30 % with 500;
+      same cpu config, experiments/compare_pd.py).
+
+    The free walker is ``--set env.support.fraction=0 env.support.pitch_stiffness_nm_per_rad=0
+    env.support.pitch_damping_nms_per_rad=0``.
+    """
+    env = default_env_config()
+    return dataclasses.replace(
+        env,
+        support=dataclasses.replace(env.support, fraction=0.8, pitch_stiffness_nm_per_rad=300.0,
+                                    pitch_damping_nms_per_rad=30.0),
+        reward=dataclasses.replace(env.reward, p_pd=500.0),
+    )
+
+
 def default_train_config() -> TrainConfig:
-    return TrainConfig()
+    return TrainConfig(env=rehab_env_config())
 
 
 # Keys that may differ between a checkpoint's config and the config a resumed run uses (budgets, logging).
