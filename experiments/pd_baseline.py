@@ -27,6 +27,10 @@ CONDITIONS = {
     "bws_0.3_trunk_harness": [
         "support.fraction=0.3", "support.pitch_stiffness_nm_per_rad=300", "support.pitch_damping_nms_per_rad=30",
     ],
+    # the setting the named training configs use (gait_mjx.training.config.rehab_env_config)
+    "bws_0.8_trunk_harness": [
+        "support.fraction=0.8", "support.pitch_stiffness_nm_per_rad=300", "support.pitch_damping_nms_per_rad=30",
+    ],
 }
 
 
