@@ -277,50 +277,61 @@ class DDPGTrainer:
         s = n.sigma * (1.0 - n.sigma_decay) ** ts.epoch.astype(jnp.float32)
         return jnp.maximum(s, n.sigma_min)
 
-    def _update(self, ts: TrainingState, key) -> tuple[TrainingState, dict]:
+    # The fields of the TrainingState that gradient updates change. The update loop (and the cond that
+    # skips it before learning_starts) carries only these; the replay buffer and the normaliser are read,
+    # never carried, so no large array passes through a loop or a branch (on a GPU a carried 0.6 GB buffer
+    # may be copied).
+    _LEARNER_FIELDS = ("actor_params", "critic_params", "target_actor_params", "target_critic_params",
+                       "actor_opt_state", "critic_opt_state", "updates")
+
+    def _update(self, learner: dict, key, buffer, norm) -> tuple[dict, dict]:
         cfg, nets = self.cfg, self.networks
-        batch = replay.sample(ts.buffer, key, cfg.batch_size)
-        norm = self._norm(ts)
+        batch = replay.sample(buffer, key, cfg.batch_size)
         (_, cinfo), cgrad = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-            ts.critic_params, nets, norm, ts.target_actor_params, ts.target_critic_params, batch,
-            cfg.discount, cfg.reward_scale,
+            learner["critic_params"], nets, norm, learner["target_actor_params"], learner["target_critic_params"],
+            batch, cfg.discount, cfg.reward_scale,
         )
-        cupd, copt = self.critic_opt.update(cgrad, ts.critic_opt_state, ts.critic_params)
-        critic_params = optax.apply_updates(ts.critic_params, cupd)
+        cupd, copt = self.critic_opt.update(cgrad, learner["critic_opt_state"], learner["critic_params"])
+        critic_params = optax.apply_updates(learner["critic_params"], cupd)
         (_, ainfo), agrad = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            ts.actor_params, nets, norm, critic_params, batch
+            learner["actor_params"], nets, norm, critic_params, batch
         )
-        aupd, aopt = self.actor_opt.update(agrad, ts.actor_opt_state, ts.actor_params)
-        actor_params = optax.apply_updates(ts.actor_params, aupd)
-        ts = ts.replace(
+        aupd, aopt = self.actor_opt.update(agrad, learner["actor_opt_state"], learner["actor_params"])
+        actor_params = optax.apply_updates(learner["actor_params"], aupd)
+        learner = dict(
             actor_params=actor_params,
             critic_params=critic_params,
             actor_opt_state=aopt,
             critic_opt_state=copt,
-            target_actor_params=losses.polyak(ts.target_actor_params, actor_params, cfg.tau),
-            target_critic_params=losses.polyak(ts.target_critic_params, critic_params, cfg.tau),
-            updates=ts.updates + 1,
+            target_actor_params=losses.polyak(learner["target_actor_params"], actor_params, cfg.tau),
+            target_critic_params=losses.polyak(learner["target_critic_params"], critic_params, cfg.tau),
+            updates=learner["updates"] + 1,
         )
         info = {**cinfo, **ainfo, "critic_grad_norm": optax.global_norm(cgrad), "actor_grad_norm": optax.global_norm(agrad)}
-        return ts, info
+        return learner, info
 
     _UPDATE_KEYS = ("critic_loss", "q_mean", "target_mean", "actor_loss", "action_abs_mean", "critic_grad_norm", "actor_grad_norm")
 
     def _updates(self, ts: TrainingState, key) -> tuple[TrainingState, dict]:
+        """``updates_per_step`` gradient updates once the buffer holds ``learning_starts`` transitions."""
         cfg = self.cfg
         zeros = {k: jnp.zeros((), jnp.float32) for k in self._UPDATE_KEYS}
         if cfg.updates_per_step == 0:
             return ts, {**zeros, "updated": jnp.zeros((), jnp.float32)}
+        buffer, norm = ts.buffer, self._norm(ts)
+        learner = {f: getattr(ts, f) for f in self._LEARNER_FIELDS}
 
-        def run(ts):
-            ts, infos = jax.lax.scan(self._update, ts, jax.random.split(key, cfg.updates_per_step))
-            return ts, {**jax.tree.map(jnp.mean, infos), "updated": jnp.ones((), jnp.float32)}
+        def run(learner):
+            step = lambda lr, k: self._update(lr, k, buffer, norm)  # noqa: E731
+            learner, infos = jax.lax.scan(step, learner, jax.random.split(key, cfg.updates_per_step))
+            return learner, {**jax.tree.map(jnp.mean, infos), "updated": jnp.ones((), jnp.float32)}
 
-        def skip(ts):
-            return ts, {**zeros, "updated": jnp.zeros((), jnp.float32)}
+        def skip(learner):
+            return learner, {**zeros, "updated": jnp.zeros((), jnp.float32)}
 
         ready = ts.buffer.size >= max(cfg.learning_starts, cfg.batch_size)
-        return jax.lax.cond(ready, run, skip, ts)
+        learner, info = jax.lax.cond(ready, run, skip, learner)
+        return ts.replace(**learner), info
 
     def _agent_step(self, ts: TrainingState, sys_v) -> tuple[TrainingState, dict]:
         cfg = self.cfg
