@@ -29,6 +29,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def _report(name: str, part: dict) -> None:
+    print(f"{name}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in part.items()), flush=True)
+
+
 def _time(fn, args, repeats: int) -> tuple[float, float]:
     """(compile + first call s, best of ``repeats`` calls s) of a jitted fn."""
     import jax
@@ -75,6 +79,7 @@ def profile(cfg, subjects, steps: int, repeats: int) -> dict:
 
     c, b = _time(env_scan, (sys_v, s0), repeats)
     out["env_step"] = {"compile_s": c, "ms_per_step": 1e3 * b / steps}
+    _report("env_step", out["env_step"])
 
     @jax.jit
     def reset_scan(sys_v, key):
@@ -85,6 +90,7 @@ def profile(cfg, subjects, steps: int, repeats: int) -> dict:
 
     c, b = _time(reset_scan, (sys_v, jax.random.PRNGKey(1)), repeats)
     out["reset"] = {"compile_s": c, "ms_per_step": 1e3 * b / steps}
+    _report("reset", out["reset"])
 
     # collection: fill the buffer past learning_starts with the no-update epoch (also times it)
     ts = collector.init()
@@ -101,6 +107,7 @@ def profile(cfg, subjects, steps: int, repeats: int) -> dict:
         best = min(best, time.perf_counter() - t0)
         k += 1
     out["collect"] = {"compile_s": c, "ms_per_step": 1e3 * best / steps, "epochs_run": k + 1}
+    _report("collect", out["collect"])
 
     # gradient updates alone, on the filled buffer
     K = max(d.updates_per_step, 1)
@@ -122,6 +129,7 @@ def profile(cfg, subjects, steps: int, repeats: int) -> dict:
     c, b = _time(upd, (ts, jax.random.PRNGKey(2)), repeats)
     out["updates"] = {"compile_s": c, "ms_per_step": 1e3 * b / steps, "ms_per_update": 1e3 * b / (steps * K),
                       "updates_per_step": K}
+    _report("updates", out["updates"])
 
     # the full epoch
     if d.updates_per_step > 0:
@@ -137,6 +145,7 @@ def profile(cfg, subjects, steps: int, repeats: int) -> dict:
             best = min(best, time.perf_counter() - t0)
         out["epoch"] = {"compile_s": c, "ms_per_step": 1e3 * best / steps,
                         "critic_loss": float(np.asarray(m["critic_loss"]))}
+        _report("epoch", out["epoch"])
     ms = {k: v["ms_per_step"] for k, v in out.items() if isinstance(v, dict) and "ms_per_step" in v}
     step_ms = ms.get("epoch", ms["collect"])
     out["summary"] = {
