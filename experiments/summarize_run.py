@@ -7,7 +7,8 @@ Reads RUN_DIR/metrics.jsonl and RUN_DIR/config.json (as written by ``gait-mjx tr
 * ``wall_s``: wall time of the run's epochs, the first epoch's compilation included (``wall_s`` of the last
   record); ``first_epoch_s``: the first logged record's wall time (mostly compilation);
 * ``env_steps_per_s`` / ``updates_per_s``: over all epochs after the first (compilation excluded);
-* ``stopped_by_rule``: whether the last record's mean return over the last ``return_window`` episodes is
+* ``stopped_by_rule``: whether the last record's mean return over the last ``episode_window`` episodes
+  (``max(ddpg.return_window, ddpg.num_envs)``; runs logged before that rule averaged ``return_window``) is
   above ``run.stop_return``, and ``time_to_stop_rule_s`` (wall) if so;
 * ``milestones``: for each return level, the first record whose mean return exceeds it (wall s, env steps).
 """
@@ -60,12 +61,13 @@ def summarize_run(run_dir: pathlib.Path) -> dict:
         milestones[f"{level:g}"] = None if hit is None else {"wall_s": hit["wall_s"], "env_steps": hit["env_steps"],
                                                              "episodes": hit.get("episodes")}
     ret = last.get("episode_return")
-    by_rule = stop is not None and _finite(ret) and ret > stop and (last.get("episodes") or 0) >= cfg["ddpg"]["return_window"]
+    window = max(cfg["ddpg"]["return_window"], cfg["ddpg"]["num_envs"])
+    by_rule = stop is not None and _finite(ret) and ret > stop and (last.get("episodes") or 0) >= window
     best = max((r for r in rows if _finite(r.get("episode_return"))), key=lambda r: r["episode_return"], default=None)
     return {
         "run_dir": str(run_dir), "config": cfg.get("name"), "num_envs": cfg["ddpg"]["num_envs"],
         "batch_size": cfg["ddpg"]["batch_size"], "updates_per_step": cfg["ddpg"]["updates_per_step"],
-        "stop_return": stop, "return_window": cfg["ddpg"]["return_window"],
+        "stop_return": stop, "return_window": cfg["ddpg"]["return_window"], "episode_window": window,
         "epochs": last["epoch"], "env_steps": last["env_steps"], "updates": last.get("updates"),
         "episodes": last.get("episodes"), "wall_s": last["wall_s"], "first_epoch_s": first["wall_s"],
         "env_steps_per_s": steps / secs if later and secs > 0 else None,

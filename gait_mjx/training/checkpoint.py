@@ -48,7 +48,19 @@ def _manager(run_dir, keep: int = 3, read_only: bool = False) -> ocp.CheckpointM
     opts = ocp.CheckpointManagerOptions(
         max_to_keep=max(1, int(keep)), create=not read_only, enable_async_checkpointing=False, read_only=read_only
     )
-    return ocp.CheckpointManager(checkpoint_dir(run_dir), options=opts, item_names=("state", "policy", "meta"))
+    handlers = {"state": ocp.StandardCheckpointHandler(), "policy": ocp.StandardCheckpointHandler(),
+                "meta": ocp.JsonCheckpointHandler()}
+    return ocp.CheckpointManager(checkpoint_dir(run_dir), options=opts, item_handlers=handlers)
+
+
+def on_this_device(tree):
+    """ShapeDtypeStructs of ``tree``'s leaves placed on this process's first device: a restore target.
+
+    Orbax records each array's device ("cuda:0") and, without a target naming a device, refuses to restore
+    on another one ("topology mismatch"): a run trained on a GPU could not be evaluated or resumed on a
+    CPU. With this target it can, and a CPU run on a GPU as well."""
+    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(tuple(x.shape), x.dtype, sharding=sharding), tree)
 
 
 def latest_epoch(run_dir) -> int | None:
@@ -137,7 +149,7 @@ class Checkpointer:
                 f"{checkpoint_dir(self.run_dir)}/{epoch}: checkpoint does not match this config's training state "
                 f"({len(diff)} leaves differ, e.g. {'; '.join(diff[:3])})"
             )
-        out = self.manager.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_item)))
+        out = self.manager.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(on_this_device(abstract_item))))
         ts = unflatten_state(target, out["state"])
         if not saved_buffer:
             ts = ts.replace(buffer=fresh_buffer)
@@ -156,7 +168,9 @@ def restore_policy(run_dir, epoch: int | None = None) -> tuple[dict, RunningStat
         epoch = m.latest_step() if epoch is None else epoch
         if epoch is None:
             raise CheckpointError(f"{d}: holds no checkpoint")
-        out = m.restore(epoch, args=ocp.args.Composite(policy=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
+        saved = m.item_metadata(epoch)["policy"]
+        target = on_this_device(getattr(saved, "tree", saved))
+        out = m.restore(epoch, args=ocp.args.Composite(policy=ocp.args.StandardRestore(target), meta=ocp.args.JsonRestore()))
     pol = jax.tree.map(lambda x: jax.numpy.asarray(np.asarray(x)), out["policy"])
     n = pol["normalizer"]
     return pol["actor_params"], RunningStats(count=n["count"], mean=n["mean"], m2=n["m2"]), out["meta"]

@@ -140,7 +140,7 @@ def main(args: argparse.Namespace) -> int:
 
     budget = Budget(
         total_env_steps=cfg.run.total_env_steps, max_episodes=cfg.run.max_episodes, stop_return=cfg.run.stop_return,
-        window=cfg.ddpg.return_window, minutes=cfg.run.minutes if args.minutes is None else args.minutes,
+        window=cfg.ddpg.episode_window, minutes=cfg.run.minutes if args.minutes is None else args.minutes,
     )
     fingerprint = config_fingerprint(cfg)
     ckpt_meta = None
@@ -185,6 +185,7 @@ def main(args: argparse.Namespace) -> int:
         abstract = trainer.abstract_state()
         fresh = jax.tree.map(lambda x: jax.numpy.zeros(x.shape, x.dtype), abstract.buffer)
         ts, _ = ck.restore(abstract, fresh_buffer=fresh)
+        ts = trainer.place(ts)  # committed like init's state: one compiled epoch
         start_epoch, wall0 = int(ckpt_meta["epoch"]), float(ckpt_meta.get("wall_s", 0.0))
         print(f"resuming from epoch {start_epoch} ({ckpt_meta['env_steps']} env steps)")
     else:

@@ -186,3 +186,40 @@ def test_generic_brax_env_inverted_pendulum_runs():
     t = DDPGTrainer(env, SMALL, episode_length=100)
     ts, m = t.epoch(t.init())
     assert np.isfinite(float(m["reward"])) and int(ts.step) == SMALL.steps_per_epoch
+
+
+
+def test_epoch_compiles_once_from_init_and_from_a_restored_state():
+    """The walker's systems hold arrays committed to a device (MJX models); a state placed differently
+    from the epoch's own output (a fresh init's, a restored one's) would be a second cache key: a second
+    compile of the epoch, minutes for MJX."""
+    from gait_mjx.agents.ddpg.toy_env import ToySys
+
+    env = PointMassEnv()
+    env.sys = ToySys(gain=jax.device_put(jnp.asarray(2.0, jnp.float32), jax.devices()[0]))
+    t = DDPGTrainer(env, SMALL, episode_length=50)
+    ts = t.init()
+    for _ in range(3):
+        ts, _ = t.epoch(ts)
+    assert t._epoch._cache_size() == 1
+    host = jax.device_get(ts)  # as a checkpoint restore hands it back: not yet placed by the trainer
+    ts, _ = t.epoch(t.place(jax.tree.map(jnp.asarray, host)))
+    assert t._epoch._cache_size() == 1
+
+
+def test_logged_return_averages_at_least_one_episode_per_walker():
+    """With more walkers than return_window, the logged return (and the stopping rule) averages the last
+    num_envs episodes: a burst of simultaneous truncations is not judged by its last 100 walkers."""
+    from gait_mjx.agents.ddpg.train_state import last_episodes_mean
+
+    cfg = dataclasses.replace(SMALL, num_envs=16, return_window=4, updates_per_step=0, steps_per_epoch=5,
+                              noise=NoiseConfig(kind="none"))
+    assert cfg.episode_window == 16
+    t = DDPGTrainer(PointMassEnv(), cfg, episode_length=5, randomization_fns=gain_randomization(16, (0.5, 3.0)))
+    ts, m = t.epoch(t.init())
+    ep = jax.device_get(ts.episodes)
+    assert int(ep.done_count) == 16  # every walker truncated once, at the same step
+    newest = np.sort(ep.done_return[:16])
+    np.testing.assert_allclose(float(m["episode_return"]), float(np.mean(newest)), rtol=1e-6)
+    last4 = float(last_episodes_mean(ts.episodes, 4)["episode_return"])
+    assert abs(last4 - float(m["episode_return"])) > 1e-3  # the two windows do differ here

@@ -68,6 +68,33 @@ def test_keep_last_k_and_policy_item(tmp_path, trainer):
     ck.close()
 
 
+def _as_if_saved_on_a_gpu(run_dir):
+    """Rewrite the device Orbax recorded for every array of every checkpoint item to ``cuda:0``."""
+    n = 0
+    for f in (run_dir / "checkpoints").rglob("_sharding"):
+        d = json.loads(f.read_text())
+        d = {k: json.dumps({**json.loads(v), "device_str": "cuda:0"}) for k, v in d.items()}
+        f.write_text(json.dumps(d))
+        n += 1
+    assert n >= 2  # state and policy
+
+
+def test_checkpoint_saved_on_another_device_restores_here(tmp_path, trainer):
+    """A run trained on a GPU is evaluated (policy) and resumed (state) on a CPU machine."""
+    ts = trainer.init(seed=2)
+    ts, _ = trainer.epoch(ts)
+    ck = Checkpointer(tmp_path, keep=2)
+    ck.save(1, ts, {"epoch": 1, "includes_buffer": True})
+    ck.close()
+    _as_if_saved_on_a_gpu(tmp_path)
+    params, stats, _ = restore_policy(tmp_path)
+    _leaves_equal(params, ts.actor_params)
+    np.testing.assert_array_equal(stats.mean, ts.normalizer.mean)
+    restored, meta = Checkpointer(tmp_path).restore(trainer.abstract_state())
+    _leaves_equal(restored, ts)
+    assert meta["epoch"] == 1
+
+
 def test_incompatible_checkpoint_is_refused_with_names(tmp_path, trainer):
     ts = trainer.init()
     ck = Checkpointer(tmp_path, keep=2)

@@ -30,5 +30,19 @@ class DDPGConfig:
     normalize_observations: bool = True  # running mean/var of observations, shared by actor and critic
     noise: NoiseConfig = dataclasses.field(default_factory=NoiseConfig)
     # stopping rule (the method: mean return over 100 consecutive episodes above a threshold)
-    return_window: int = 100
+    return_window: int = 100  # at least this many of the last completed episodes; see episode_window
     seed: int = 0
+
+    @property
+    def episode_window(self) -> int:
+        """Completed episodes averaged for the logged return and the stopping rule: the last
+        ``max(return_window, num_envs)``, at least one per walker.
+
+        With one walker (the method), the last 100 episodes are 100 consecutive attempts. With thousands
+        of walkers started together, the walkers that never fell truncate together every episode length,
+        so the last 100 completions are 100 of that cohort right after such a step and only falls
+        between them: on the gpu config the last-100 mean swung between -222 and +266 from one epoch to
+        the next while the mean reward per step hardly moved
+        (experiments/results/train_gpu_nvidia-h100-80gb-hbm3.json). About one episode per walker spans
+        a whole episode length and weighs every walker alike."""
+        return max(int(self.return_window), int(self.num_envs))

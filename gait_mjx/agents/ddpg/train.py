@@ -187,6 +187,11 @@ class DDPGTrainer:
             self.sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *[b.sys_v for b in benvs])
         else:
             self.sys_v = benvs[0].sys_v
+        # Everything the jitted epoch takes lives committed on one device: the systems are copied there
+        # once (not on every call), and an uncommitted state (init's output) and a committed one (the
+        # epoch's own output) would otherwise be two cache keys, so the second epoch would compile again.
+        self.device = jax.devices()[0]
+        self.sys_v = jax.device_put(self.sys_v, self.device)
         obs_size = env.observation_size
         if not isinstance(obs_size, int):
             raise ValueError(f"DDPG needs a flat observation vector; the env's observation_size is {obs_size!r}")
@@ -197,7 +202,7 @@ class DDPGTrainer:
         )
         self.actor_opt = _optimizer(cfg.actor_lr, cfg.grad_clip_norm)
         self.critic_opt = _optimizer(cfg.critic_lr, cfg.grad_clip_norm)
-        self.ring = cfg.return_window + cfg.num_envs
+        self.ring = cfg.episode_window + cfg.num_envs  # the newest episode_window survive one step
         init_fn, epoch_fn = self._init_one, self._epoch_one
         if self.batched:
             init_fn, epoch_fn = jax.vmap(init_fn), jax.vmap(epoch_fn)
@@ -210,7 +215,11 @@ class DDPGTrainer:
         key = jax.random.PRNGKey(self.cfg.seed if seed is None else seed)
         if self.batched:
             key = jax.random.split(key, self.num_trainings)
-        return self._init(key, self.sys_v)
+        return self.place(self._init(key, self.sys_v))
+
+    def place(self, ts: TrainingState) -> TrainingState:
+        """``ts`` committed to the trainer's device (for a state restored from a checkpoint, or built elsewhere)."""
+        return jax.device_put(ts, self.device)
 
     def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
         return self._epoch(ts, self.sys_v)
@@ -373,7 +382,7 @@ class DDPGTrainer:
                 out[k] = jnp.where(n_upd > 0, jnp.sum(v * updated) / jnp.maximum(n_upd, 1.0), jnp.nan)
             else:
                 out[k] = jnp.mean(v)
-        out.update(last_episodes_mean(ts.episodes, self.cfg.return_window))
+        out.update(last_episodes_mean(ts.episodes, self.cfg.episode_window))
         out["noise_sigma"] = self._sigma(ts)
         out["buffer_size"] = ts.buffer.size
         ts = ts.replace(epoch=ts.epoch + 1)
