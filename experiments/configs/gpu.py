@@ -2,10 +2,14 @@
 
 4096 walkers over the 5 default subjects (x3 link-mass scales, +-5 %), 50 agent steps per epoch
 (204,800 transitions), replay of 2e6 transitions (~0.6 GB float32 with obs 34 + next obs 34), mini-batches of
-4096 and 8 updates per agent step of all walkers (1 update per 512 transitions; measured with
-experiments/bench_train.py). Larger learning rates than the paper's (3e-4 / 1e-3) go with the larger
-batches; the stopping rule is the paper's (mean of the last 100 episodes > 250, at most 10,000 episodes
-counted over all walkers would stop after ~2.5 episodes per walker, so max_episodes is raised).
+4096 and 8 updates per agent step of all walkers (1 update per 512 transitions). The ratio by measurement
+(experiments/profile_epoch.py on one H100, experiments/results/train_gpu_nvidia-h100-80gb-hbm3.json): an
+agent step of the 4096 walkers costs 5.2 ms of collection (4.2 of it the env) and 0.225 ms per gradient
+update, so K=8 adds a third to the step (7.7 ms: 529 k env steps/s, 1.03 k updates/s; `gait-mjx train`
+measured 538 k and 1.05 k); other K were not yet compared for learning speed per second. Larger learning rates than the paper's (3e-4 / 1e-3) go with the larger
+batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
+(DDPGConfig.episode_window: one per walker); max_episodes is raised since 10,000 episodes over all walkers
+would stop after ~2.5 episodes per walker.
 """
 
 import dataclasses
