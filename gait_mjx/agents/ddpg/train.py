@@ -287,9 +287,8 @@ class DDPGTrainer:
         return jnp.maximum(s, n.sigma_min)
 
     # The fields of the TrainingState that gradient updates change. The update loop (and the cond that
-    # skips it before learning_starts) carries only these; the replay buffer and the normaliser are read,
-    # never carried, so no large array passes through a loop or a branch (on a GPU a carried 0.6 GB buffer
-    # may be copied).
+    # skips it before learning_starts) carries only these, a few MB; the replay buffer (0.6 GB in the gpu
+    # config) and the normaliser are read as loop invariants, so XLA has no reason to copy them.
     _LEARNER_FIELDS = ("actor_params", "critic_params", "target_actor_params", "target_critic_params",
                        "actor_opt_state", "critic_opt_state", "updates")
 
