@@ -1,13 +1,14 @@
 """The default of ``make train`` without a GPU: finishes within 15 minutes on 2 CPU cores.
 
 32 walkers over the 5 default subjects, 100 agent steps per epoch, replay 3e5, mini-batch 256, two updates
-per agent step of all walkers (1 per 16 transitions; experiments/bench_train.py on the shared 2 cores:
-K=1 3.2 k env steps/s + 100 updates/s, K=2 2.5 k + 154, K=4 1.6 k + 198: ~3.4 ms per update against
-~6.5 ms of collection per agent step, so K=2 splits the step about evenly;
+per agent step of all walkers (1 per 16 transitions; experiments/bench_train.py on the shared 2 cores: K=1
+3.2 k env steps/s + 100 updates/s, K=2 2.5 k + 154, K=4 1.6 k + 198: ~3.4 ms per update against ~6.5 ms of
+collection per agent step, so K=2 splits the step about evenly;
 experiments/results/bench_train_cpu_cpu.json), the method's networks and discount; larger learning rates
-(3e-4 / 1e-3) and tau 5e-3 than the paper's so that learning shows within the budget. A budget of 1e6 env steps (~7 minutes after ~1 minute
-of compilation on 2 free cores) and a 12-minute wall cap on the whole loop, compilation
-included, as a guard on a loaded machine (a capped run leaves a checkpoint; `make train` continues it).
+(3e-4 / 1e-3) and tau 5e-3 than the paper's so that learning shows within the budget. A budget of 1e6 env
+steps (~7 minutes after ~1 minute of compilation on 2 free cores) and a 12-minute wall cap on the whole
+loop, compilation included, as a guard on a loaded machine (a capped run leaves a checkpoint; `make train`
+continues it).
 """
 
 import dataclasses
