@@ -185,7 +185,6 @@ def main(args: argparse.Namespace) -> int:
         abstract = trainer.abstract_state()
         fresh = jax.tree.map(lambda x: jax.numpy.zeros(x.shape, x.dtype), abstract.buffer)
         ts, _ = ck.restore(abstract, fresh_buffer=fresh)
-        ts = trainer.place(ts)  # committed like init's state: one compiled epoch
         start_epoch, wall0 = int(ckpt_meta["epoch"]), float(ckpt_meta.get("wall_s", 0.0))
         print(f"resuming from epoch {start_epoch} ({ckpt_meta['env_steps']} env steps)")
     else:

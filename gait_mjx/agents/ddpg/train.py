@@ -188,8 +188,9 @@ class DDPGTrainer:
         else:
             self.sys_v = benvs[0].sys_v
         # Everything the jitted epoch takes lives committed on one device: the systems are copied there
-        # once (not on every call), and an uncommitted state (init's output) and a committed one (the
-        # epoch's own output) would otherwise be two cache keys, so the second epoch would compile again.
+        # once (not on every call), and ``epoch`` places the state there, since an uncommitted state
+        # (init's output, a fresh buffer) and a committed one (the epoch's own output) would be two cache
+        # keys: the second epoch would compile again.
         self.device = jax.devices()[0]
         self.sys_v = jax.device_put(self.sys_v, self.device)
         obs_size = env.observation_size
@@ -215,14 +216,14 @@ class DDPGTrainer:
         key = jax.random.PRNGKey(self.cfg.seed if seed is None else seed)
         if self.batched:
             key = jax.random.split(key, self.num_trainings)
-        return self.place(self._init(key, self.sys_v))
+        return self._init(key, self.sys_v)
 
     def place(self, ts: TrainingState) -> TrainingState:
-        """``ts`` committed to the trainer's device (for a state restored from a checkpoint, or built elsewhere)."""
+        """``ts`` committed to the trainer's device (a no-op for a state already there)."""
         return jax.device_put(ts, self.device)
 
     def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
-        return self._epoch(ts, self.sys_v)
+        return self._epoch(self.place(ts), self.sys_v)
 
     def abstract_state(self) -> TrainingState:
         """Shapes and dtypes of the TrainingState (for restoring a checkpoint without building one)."""
