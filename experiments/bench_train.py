@@ -82,14 +82,10 @@ def main(argv=None) -> int:
 
     import jax
 
-    from gait_mjx.data.reference import default_reference_path, load_references
-    from gait_mjx.training.config import build_config, default_config_name
+    from experiments._common import config_and_subjects, device_kind, results_path
 
-    name = a.config or default_config_name()
-    cfg = build_config(name, a.set)
-    subjects = load_references(default_reference_path(), list(cfg.run.subjects) or None)
-    dev = jax.devices()[0]
-    device = getattr(dev, "device_kind", str(dev))
+    name, cfg, subjects = config_and_subjects(a.config, a.set)
+    device = device_kind()
     values = [int(x) for x in a.sweep_updates.split(",") if x.strip()] or [cfg.ddpg.updates_per_step]
     runs = []
     for k in values:
@@ -104,8 +100,7 @@ def main(argv=None) -> int:
         "jax": jax.__version__, "subjects": [s.subject_id for s in subjects], "runs": runs,
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    slug = "".join(ch if ch.isalnum() else "-" for ch in device.lower()).strip("-")
-    out = pathlib.Path(a.out) if a.out else ROOT / "experiments" / "results" / f"bench_train_{name}_{slug}.json"
+    out = pathlib.Path(a.out) if a.out else results_path(f"bench_train_{name}", device)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
     print(f"-> {out}")

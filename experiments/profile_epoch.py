@@ -169,20 +169,15 @@ def main(argv=None) -> int:
 
     import jax
 
-    from gait_mjx.data.reference import default_reference_path, load_references
-    from gait_mjx.training.config import build_config, default_config_name
+    from experiments._common import config_and_subjects, device_kind, results_path
 
-    name = a.config or default_config_name()
-    cfg = build_config(name, a.set)
-    subjects = load_references(default_reference_path(), list(cfg.run.subjects) or None)
-    dev = jax.devices()[0]
-    device = getattr(dev, "device_kind", str(dev))
+    name, cfg, subjects = config_and_subjects(a.config, a.set)
+    device = device_kind()
     res = {"config": name, "overrides": a.set, "backend": jax.default_backend(), "device": device,
            "jax": jax.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            **profile(cfg, subjects, a.steps, a.repeats)}
     print(json.dumps(res, indent=1), flush=True)
-    slug = "".join(ch if ch.isalnum() else "-" for ch in device.lower()).strip("-")
-    out = pathlib.Path(a.out) if a.out else ROOT / "experiments" / "results" / f"profile_epoch_{name}_{slug}.json"
+    out = pathlib.Path(a.out) if a.out else results_path(f"profile_epoch_{name}", device)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
     print(f"-> {out}")

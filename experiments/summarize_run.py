@@ -21,6 +21,9 @@ import math
 import pathlib
 import sys
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
 LEVELS = (-50.0, 0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0)
 
 
@@ -48,8 +51,11 @@ def _finite(x) -> bool:
 
 def summarize_run(run_dir: pathlib.Path) -> dict:
     rows = load_records(run_dir)
-    cfg = json.loads((run_dir / "config.json").read_text())
-    stop = cfg["run"].get("stop_return")
+    from gait_mjx.config import load_config
+    from gait_mjx.training.config import TrainConfig
+
+    cfg = load_config(TrainConfig, run_dir / "config.json")
+    d, stop = cfg.ddpg, cfg.run.stop_return
     first, last = rows[0], rows[-1]
     later = rows[1:]
     steps = last["env_steps"] - first["env_steps"]
@@ -61,13 +67,13 @@ def summarize_run(run_dir: pathlib.Path) -> dict:
         milestones[f"{level:g}"] = None if hit is None else {"wall_s": hit["wall_s"], "env_steps": hit["env_steps"],
                                                              "episodes": hit.get("episodes")}
     ret = last.get("episode_return")
-    window = max(cfg["ddpg"]["return_window"], cfg["ddpg"]["num_envs"])
+    window = d.episode_window
     by_rule = stop is not None and _finite(ret) and ret > stop and (last.get("episodes") or 0) >= window
     best = max((r for r in rows if _finite(r.get("episode_return"))), key=lambda r: r["episode_return"], default=None)
     return {
-        "run_dir": str(run_dir), "config": cfg.get("name"), "num_envs": cfg["ddpg"]["num_envs"],
-        "batch_size": cfg["ddpg"]["batch_size"], "updates_per_step": cfg["ddpg"]["updates_per_step"],
-        "stop_return": stop, "return_window": cfg["ddpg"]["return_window"], "episode_window": window,
+        "run_dir": str(run_dir), "config": cfg.name, "num_envs": d.num_envs,
+        "batch_size": d.batch_size, "updates_per_step": d.updates_per_step,
+        "stop_return": stop, "return_window": d.return_window, "episode_window": window,
         "epochs": last["epoch"], "env_steps": last["env_steps"], "updates": last.get("updates"),
         "episodes": last.get("episodes"), "wall_s": last["wall_s"], "first_epoch_s": first["wall_s"],
         "env_steps_per_s": steps / secs if later and secs > 0 else None,

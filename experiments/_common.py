@@ -1,0 +1,31 @@
+"""What the benchmark scripts share: a named config with its shipped subjects, and where results go."""
+
+from __future__ import annotations
+
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def config_and_subjects(name: str | None, overrides: list[str]):
+    """(config name, TrainConfig, subjects of the shipped default reference) as ``gait-mjx train`` builds them."""
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.training.config import build_config, default_config_name
+
+    name = name or default_config_name()
+    cfg = build_config(name, overrides)
+    return name, cfg, load_references(default_reference_path(), list(cfg.run.subjects) or None)
+
+
+def device_kind() -> str:
+    """The first JAX device's kind ("NVIDIA H100 80GB HBM3", "cpu")."""
+    import jax
+
+    dev = jax.devices()[0]
+    return getattr(dev, "device_kind", str(dev))
+
+
+def results_path(stem: str, device: str) -> pathlib.Path:
+    """experiments/results/<stem>_<device slug>.json"""
+    slug = "".join(ch if ch.isalnum() else "-" for ch in device.lower()).strip("-")
+    return ROOT / "experiments" / "results" / f"{stem}_{slug}.json"
