@@ -1,0 +1,217 @@
+"""Per-walker metrics -> the evaluation's results dict: per subject, policy against PD, overall, robustness,
+generalisation (the schema ``metrics.json`` and ``report.md`` are written from).
+
+    results = assemble(records, subjects, trained_ids, scales, cycles)   # records[(id, mass_scale, ctrl)]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+from typing import Any, Sequence
+
+import numpy as np
+
+from gait_mjx.evaluation import metrics as M
+
+NOMINAL = 1.0
+
+
+@dataclasses.dataclass
+class Record:
+    """One walker's recorded signals (NumPy [T, ...]), its control period, its MuJoCo model, its metrics."""
+
+    signals: dict[str, np.ndarray]
+    dt: float
+    model: Any = None
+    metrics: dict[str, Any] | None = None
+    height_coeffs: np.ndarray | None = None  # the env's reference heights (what its reward compares), if it has them
+
+
+def assemble(
+    records: dict[tuple[str, float, str], Record],
+    subjects: Sequence,
+    trained_ids: Sequence[str],
+    scales: Sequence[float],
+    cycles: M.CycleConfig = M.CycleConfig(),
+    run_dir=None,
+    reference_source: str = "",
+) -> dict[str, Any]:
+    """Metrics of every record -> the results dict (per subject, comparison, overall, robustness,
+    generalisation). ``records[(subject_id, mass_scale, controller)]``; every subject needs the nominal
+    scale 1.0 for both controllers."""
+    by_id = {s.subject_id: s for s in subjects}
+    trained_ids = set(trained_ids)
+    dt = next(iter(records.values())).dt
+    results: dict[str, Any] = {
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "run_dir": None if run_dir is None else str(run_dir),
+        "reference_source": reference_source,
+        "protocol": {
+            "dt": dt,
+            "duration_s": max(len(r.signals["q"]) * r.dt for r in records.values()),
+            "transient_cycles": cycles.transient_cycles,
+            "keep_cycles": cycles.keep_cycles,
+            "error_threshold_rad": cycles.error_threshold_rad,
+            "strike_debounce": {"min_off_s": cycles.min_off_s, "min_on_s": cycles.min_on_s, "min_interval_s": cycles.min_interval_s},
+            "mass_scales": list(scales),
+            "pd_baseline": "same env, same gains and torque limits, residual action zero (= control.residual_scale_nm 0)",
+        },
+        "method": _method_doc(),
+        "subjects": {},
+        "notes": [],
+    }
+    for (sid, _, _), rec in records.items():
+        rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps,
+                                        subject_stride_s=by_id[sid].stride_time_s)
+
+    # nominal: per subject
+    no_cycles: list[str] = []
+    for s in subjects:
+        sid = s.subject_id
+        entry: dict[str, Any] = {
+            "trained_on": sid in trained_ids,
+            "reference": {"speed_mps": s.speed_mps, "stride_time_s": s.stride_time_s, "height_m": s.height_m, "mass_kg": s.mass_kg},
+        }
+        for ctrl in ("policy", "pd"):
+            m = dict(records[(sid, NOMINAL, ctrl)].metrics)
+            m["falls"] = int(m["fell"])
+            entry[ctrl] = m
+        entry["comparison"] = _compare(entry["policy"], entry["pd"])
+        results["subjects"][sid] = entry
+        for ctrl in ("policy", "pd"):
+            m = entry[ctrl]
+            ratio = m.get("speed_ratio")
+            if ratio is not None and not (0.5 <= ratio <= 1.5):
+                results["notes"].append(
+                    f"{sid} / {ctrl}: walks at {m['speed_mps']:.2f} m/s against the subject's {s.speed_mps:.2f} m/s "
+                    f"({100 * ratio:.0f} %) - not the subject's gait, whatever its tracking numbers say"
+                )
+            if not m["cycles"]["enough"]:
+                if m["cycles"]["kept"] == 0 and m["fell"]:
+                    no_cycles.append(f"{sid} {ctrl} ({m['fall_time_s']:.2f} s)")
+                    continue
+                why = f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "too few foot strikes"
+                results["notes"].append(
+                    f"{sid} / {ctrl}: {m['cycles']['kept']} of {cycles.keep_cycles} stable cycles ({why}); its numbers "
+                    f"are over the cycles found" + ("" if m["cycles"]["kept"] else " - none, so no tracking numbers")
+                )
+    if no_cycles:
+        results["notes"].append(
+            "fell before a stable cycle (no tracking numbers; see the whole-record table): " + ", ".join(no_cycles)
+        )
+    trained_entries = {k: v for k, v in results["subjects"].items() if v["trained_on"]}
+    results["overall"] = _overall(trained_entries or results["subjects"])
+    results["overall"]["subjects"] = sorted(trained_entries or results["subjects"])
+    results["robustness"] = _robustness(records, subjects, scales)
+    results["generalisation"] = {
+        "trained_subjects": sorted(trained_ids),
+        "heldout_subjects": [s.subject_id for s in subjects if s.subject_id not in trained_ids],
+    }
+    if results["generalisation"]["heldout_subjects"]:
+        results["generalisation"]["heldout_overall"] = _overall(
+            {k: v for k, v in results["subjects"].items() if not v["trained_on"]}
+        )
+        results["generalisation"]["trained_overall"] = _overall({k: v for k, v in results["subjects"].items() if v["trained_on"]})
+
+    return results
+
+
+def _method_doc() -> dict[str, Any]:
+    d = json.loads(json.dumps(M.METHOD))
+    return d
+
+
+def _compare(p: dict, b: dict) -> dict[str, Any]:
+    out: dict[str, Any] = {"rmse_reduction_pct": {}, "torque_rate_reduction_pct": {}}
+    for j in ("hip", "knee") + M.TRACKED:
+        out["rmse_reduction_pct"][j] = M.reduction_pct(_rmse_pair(p, j), _rmse_pair(b, j))
+    tp, tb = p.get("torque_rate_rms") or {}, b.get("torque_rate_rms") or {}
+    for k in tp:
+        out["torque_rate_reduction_pct"][k] = M.reduction_pct(tp.get(k), tb.get(k))
+    out["effort_reduction_pct"] = M.reduction_pct(p.get("effort_nm2"), b.get("effort_nm2"))
+    return out
+
+
+def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for ctrl in ("policy", "pd"):
+        ms = [v[ctrl] for v in subjects.values()]
+        o: dict[str, Any] = {"n": len(ms), "falls": int(sum(m["falls"] for m in ms))}
+        o["rmse_rad"] = {j: M.pooled_mean_sd([(m.get("rmse_rad") or {}).get(j) for m in ms]) for j in ("hip", "knee") + M.TRACKED}
+        o["subjects_with_cycles"] = sum(1 for m in ms if (m.get("rmse_rad") or {}).get("hip") is not None)
+        rng: dict[str, list[float]] = {}
+        for m in ms:
+            for k, v in (m.get("torque_range_nm") or {}).items():
+                if v is None:
+                    continue
+                rng[k] = [min(rng[k][0], v[0]), max(rng[k][1], v[1])] if k in rng else list(v)
+        o["torque_range_nm"] = rng
+        rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]
+        rates = [r for r in rates if r is not None]
+        o["torque_rate_rms"] = float(np.mean(rates)) if rates else None
+        eff = [m.get("effort_nm2") for m in ms if m.get("effort_nm2") is not None]
+        o["effort_nm2"] = float(np.mean(eff)) if eff else None
+        st = []
+        for m in ms:
+            v = (m.get("time_to_below_threshold_s") or {})
+            h, k = v.get("hip"), v.get("knee")
+            st.append(None if h is None or k is None else max(h, k))
+        o["time_to_below_threshold_s"] = None if (not st or any(x is None for x in st)) else float(np.mean(st))
+        walked = [(m.get("record") or {}).get("duration_s") for m in ms]
+        walked = [w for w in walked if w is not None]
+        o["walked_s"] = float(np.mean(walked)) if walked else None
+        o["walked_min_s"] = float(np.min(walked)) if walked else None
+        out[ctrl] = o
+    # policy against PD over the subjects where both have stable cycles (paired)
+    out["reduction_pct"], out["policy_better"] = {}, {}
+    for j in ("hip", "knee"):
+        pairs = [(_rmse_pair(v["policy"], j), _rmse_pair(v["pd"], j)) for v in subjects.values()]
+        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        out["reduction_pct"][j] = M.reduction_pct(float(np.mean([a for a, _ in pairs])), float(np.mean([b for _, b in pairs]))) if pairs else None
+        out["policy_better"][j] = {"subjects": sum(a < b for a, b in pairs), "of": len(pairs)}
+    out["torque_rate_reduction_pct"] = M.reduction_pct(out["policy"]["torque_rate_rms"], out["pd"]["torque_rate_rms"])
+    return out
+
+
+def _robustness(records, subjects, scales) -> dict[str, Any]:
+    out: dict[str, Any] = {"mass_scales": list(scales), "subjects": {}}
+    worst: dict[str, dict[str, float | None]] = {"policy": {}, "pd": {}}
+    if len(scales) < 2:
+        return out
+    for s in subjects:
+        sid = s.subject_id
+        if not all((sid, k, "policy") in records for k in scales):
+            continue  # a held-out subject, run at the nominal scale only
+        out["subjects"][sid] = {}
+        for ctrl in ("policy", "pd"):
+            nominal = records[(sid, NOMINAL, ctrl)].metrics
+            row = {}
+            for k in scales:
+                m = records[(sid, k, ctrl)].metrics
+                e = {
+                    "rmse_rad": {j: _rmse_pair(m, j) for j in ("hip", "knee")},
+                    "fell": bool(m["fell"]),
+                    "cycles_kept": m["cycles"]["kept"],
+                }
+                e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
+                row[str(float(k))] = e
+                if abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL:
+                    for j in ("hip", "knee"):
+                        c = e["change_pct"][j]
+                        if c is not None:
+                            worst[ctrl][j] = c if worst[ctrl].get(j) is None else max(worst[ctrl][j], c)
+            out["subjects"][sid][ctrl] = row
+    out["worst_change_pct_within_5pct"] = worst
+    lim = M.METHOD["mass_robustness_max_increase_pct"]
+    out["policy_within_method_bounds"] = {
+        j: (None if worst["policy"].get(j) is None else bool(worst["policy"][j] < lim[j])) for j in ("hip", "knee")
+    }
+    return out
+
+
+def _rmse_pair(m: dict | None, joint: str):
+    r = (m or {}).get("rmse_rad") or {}
+    v = r.get(joint)
+    return None if v is None else v[0]
