@@ -10,6 +10,10 @@ measured 538 k and 1.05 k); other K were not yet compared for learning speed per
 batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
 (DDPGConfig.episode_window: one per walker); max_episodes is raised since 10,000 episodes over all walkers
 would stop after ~2.5 episodes per walker.
+
+Measured on one H200 (experiments/results/train_gpu_nvidia-h200.json): 526 k env steps/s, 1027 updates/s;
+the rule was not reached in 15 min (444 M env steps; the statistic peaked at 181) because two of the five
+subjects' walkers walk backwards (docs/training.md, "Measured").
 """
 
 import dataclasses
