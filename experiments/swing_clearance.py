@@ -73,7 +73,7 @@ def pd_ground_impulses(env, combination: int, seconds: float, stance_fraction: f
 
     w = CWalker(env, combination)
     with _with_sys(env, env.combination_sys(combination)) as e:
-        s0 = e.reset(jax.random.PRNGKey(0))
+        s0 = jax.jit(e.reset)(jax.random.PRNGKey(0))  # eager MJX on CPU takes a minute
     s0 = s0.replace(info={**s0.info, "phase": jax.numpy.zeros(())})
     w.set_state(s0)
     m, d = w.model, w.data
