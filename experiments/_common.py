@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -29,3 +30,12 @@ def results_path(stem: str, device: str) -> pathlib.Path:
     """experiments/results/<stem>_<device slug>.json"""
     slug = "".join(ch if ch.isalnum() else "-" for ch in device.lower()).strip("-")
     return ROOT / "experiments" / "results" / f"{stem}_{slug}.json"
+
+
+def write_results(doc: dict, out: str | None, stem: str, device: str) -> pathlib.Path:
+    """Write ``doc`` as JSON to ``out``, or to ``results_path(stem, device)`` when ``out`` is not given."""
+    path = pathlib.Path(out) if out else results_path(stem, device)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=2))
+    print(f"-> {path}")
+    return path

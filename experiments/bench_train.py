@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import pathlib
 import platform
 import sys
@@ -82,7 +81,7 @@ def main(argv=None) -> int:
 
     import jax
 
-    from experiments._common import config_and_subjects, device_kind, results_path
+    from experiments._common import config_and_subjects, device_kind, write_results
 
     name, cfg, subjects = config_and_subjects(a.config, a.set)
     device = device_kind()
@@ -100,10 +99,7 @@ def main(argv=None) -> int:
         "jax": jax.__version__, "subjects": [s.subject_id for s in subjects], "runs": runs,
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    out = pathlib.Path(a.out) if a.out else results_path(f"bench_train_{name}", device)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
-    print(f"-> {out}")
+    write_results(res, a.out, f"bench_train_{name}", device)
     return 0
 
 

@@ -169,7 +169,7 @@ def main(argv=None) -> int:
 
     import jax
 
-    from experiments._common import config_and_subjects, device_kind, results_path
+    from experiments._common import config_and_subjects, device_kind, write_results
 
     name, cfg, subjects = config_and_subjects(a.config, a.set)
     device = device_kind()
@@ -177,10 +177,7 @@ def main(argv=None) -> int:
            "jax": jax.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            **profile(cfg, subjects, a.steps, a.repeats)}
     print(json.dumps(res, indent=1), flush=True)
-    out = pathlib.Path(a.out) if a.out else results_path(f"profile_epoch_{name}", device)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
-    print(f"-> {out}")
+    write_results(res, a.out, f"profile_epoch_{name}", device)
     return 0
 
 

@@ -82,29 +82,24 @@ def pd_ground_impulses(env, combination: int, seconds: float, stance_fraction: f
     x0, vz0 = float(d.qpos[0]), float(d.qvel[1])
     steps = int(round(seconds / env.dt))
     f6 = np.zeros(6)
-    rate = 1.0 / float(env.subjects[env.combinations[combination][0]].stride_time_s)
     zero = np.zeros(env.action_size)
-    for _ in range(steps):  # CWalker.control_step, one physics step at a time so that every contact counts
-        phase = w.phase
-        tau = w._pd(phase, zero)
-        for j in range(env._substeps):
-            if env.config.control.pd_at_physics_rate:
-                tau = w._pd((phase + j * env._phys_dt * rate) % 1.0, zero)
-            w.step_torque(tau)
-            for i in range(d.ncon):
-                con = d.contact[i]
-                b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
-                foot, sign = (b2, 1.0) if b1 == 0 else (b1, -1.0)
-                if foot not in feet:
-                    continue
-                mujoco.mj_contactForce(m, d, i, f6)
-                world = con.frame.reshape(3, 3).T @ f6[:3]  # force of geom1 on geom2, world frame
-                side = feet.index(foot)
-                leg_phase = (phase - 0.5 * side) % 1.0
-                part = "stance" if leg_phase < stance_fraction else "swing"
-                imp[f"forward_{part}"] += sign * float(world[0]) * env._phys_dt
-                imp[f"vertical_{part}"] += sign * float(world[2]) * env._phys_dt
-        w.phase = (phase + env.dt * rate) % 1.0
+
+    def count_contacts():  # after each physics step; w.phase is the control step's starting phase
+        for i in range(d.ncon):
+            con = d.contact[i]
+            b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
+            foot, sign = (b2, 1.0) if b1 == 0 else (b1, -1.0)
+            if foot not in feet:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            world = con.frame.reshape(3, 3).T @ f6[:3]  # force of geom1 on geom2, world frame
+            leg_phase = (w.phase - 0.5 * feet.index(foot)) % 1.0
+            part = "stance" if leg_phase < stance_fraction else "swing"
+            imp[f"forward_{part}"] += sign * float(world[0]) * env._phys_dt
+            imp[f"vertical_{part}"] += sign * float(world[2]) * env._phys_dt
+
+    for _ in range(steps):
+        w.control_step(zero, on_physics_step=count_contacts)
     T = steps * env.dt
     weight = float(np.sum(m.body_mass)) * -float(m.opt.gravity[2])
     support = env.config.support.fraction

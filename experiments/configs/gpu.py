@@ -6,8 +6,8 @@
 (experiments/profile_epoch.py on one H100, experiments/results/train_gpu_nvidia-h100-80gb-hbm3.json): an
 agent step of the 4096 walkers costs 5.2 ms of collection (4.2 of it the env) and 0.225 ms per gradient
 update, so K=8 adds a third to the step (7.7 ms: 529 k env steps/s, 1.03 k updates/s; `gait-mjx train`
-measured 538 k and 1.05 k); other K were not yet compared for learning speed per second. Larger learning rates than the paper's (3e-4 / 1e-3) go with the larger
-batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
+measured 538 k and 1.05 k); other K were not yet compared for learning speed per second. Larger
+learning rates than the paper's (3e-4 / 1e-3) go with the larger batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
 (DDPGConfig.episode_window: one per walker); max_episodes is raised since 10,000 episodes over all walkers
 would stop after ~2.5 episodes per walker.
 

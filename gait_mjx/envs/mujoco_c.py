@@ -16,6 +16,8 @@ agreement test (tests/envs/test_mujoco_c.py) and by experiments/bench_env.py.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -82,8 +84,11 @@ class CWalker:
         tau = tau + self.env.config.control.residual_scale_nm * np.clip(action, -1.0, 1.0)
         return np.clip(tau, -self._lim, self._lim)
 
-    def control_step(self, action: np.ndarray) -> np.ndarray:
-        """One control step of the env's law (PD at each physics sub-step unless configured otherwise)."""
+    def control_step(self, action: np.ndarray, on_physics_step: Callable[[], None] | None = None) -> np.ndarray:
+        """One control step of the env's law (PD at each physics sub-step unless configured otherwise).
+
+        ``on_physics_step()``, if given, is called after every physics sub-step (to read contacts, say);
+        ``self.phase`` is still the control step's starting phase then."""
         env = self.env
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         rate = 1.0 / self._stride
@@ -92,6 +97,8 @@ class CWalker:
             if env.config.control.pd_at_physics_rate:
                 tau = self._pd((self.phase + j * env._phys_dt * rate) % 1.0, action)
             self.step_torque(tau)
+            if on_physics_step is not None:
+                on_physics_step()
         self.phase = (self.phase + env.dt * rate) % 1.0
         return tau
 

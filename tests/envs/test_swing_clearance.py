@@ -1,18 +1,8 @@
 """experiments/swing_clearance.py: the contact bookkeeping balances the unsupported weight (momentum)."""
 
-import importlib.util
-import pathlib
-
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("swing_clearance", ROOT / "experiments" / "swing_clearance.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from experiments import swing_clearance
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +15,7 @@ def env():
 
 
 def test_vertical_ground_impulse_carries_the_unsupported_weight(env):
-    out = _module().pd_ground_impulses(env, 0, seconds=1.0, stance_fraction=0.6)
+    out = swing_clearance.pd_ground_impulses(env, 0, seconds=1.0, stance_fraction=0.6)
     total = out["vertical_stance"] + out["vertical_swing"]
     # momentum balance over 1 s: ground impulse = (1 - support) m g T + m dv_z, to the contact solver's accuracy
     assert total == pytest.approx(out["expected_vertical_n_s"], rel=0.03)
@@ -33,7 +23,7 @@ def test_vertical_ground_impulse_carries_the_unsupported_weight(env):
 
 
 def test_kinematic_clearance_is_read_in_the_right_swing(env):
-    k = _module().kinematic_clearance(env, 0, n=100)
+    k = swing_clearance.kinematic_clearance(env, 0, n=100)
     assert 0.65 < k["at_phase"] < 0.95
     # in mid-swing the foot of this subject clears the stance foot; nowhere by more than a leg length
     assert -0.2 < k["min_m"] <= k["mean_m"] < 0.5

@@ -1,18 +1,8 @@
 """experiments/policy_returns.py on a tiny training run: per-walker returns add up from the reward terms."""
 
-import importlib.util
-import pathlib
-
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("policy_returns", ROOT / "experiments" / "policy_returns.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from experiments import policy_returns
 
 
 @pytest.mark.slow
@@ -24,7 +14,7 @@ def test_returns_are_the_sum_of_the_reward_terms_and_pd_ignores_the_actor(tmp_pa
                "--set", "run.total_env_steps=3200", "--set", "ddpg.learning_starts=1000",
                "--set", "run.episode_seconds=2.0"])
     assert rc == 0, capsys.readouterr().err
-    res = _module().episode_returns(run, ["pd", "0", "0.5"])
+    res = policy_returns.episode_returns(run, ["pd", "0", "0.5"])
     n = len(res["walkers"])
     assert n >= 1 and all(w["subject"] == "2014019" for w in res["walkers"])
     for name, c in res["controllers"].items():

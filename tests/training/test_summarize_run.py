@@ -1,19 +1,10 @@
 """experiments/summarize_run.py on a synthetic run folder: throughput, milestones, the stopping rule."""
 
-import importlib.util
 import json
-import pathlib
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("summarize_run", ROOT / "experiments" / "summarize_run.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from experiments import summarize_run
 
 
 def _run(tmp_path, returns, num_envs=8, stop=250.0):
@@ -23,7 +14,7 @@ def _run(tmp_path, returns, num_envs=8, stop=250.0):
     rows = [{"epoch": i + 1, "env_steps": 1000 * (i + 1), "updates": 20 * (i + 1), "wall_s": 10.0 + 2.0 * i,
              "episodes": 50 * (i + 1), "episode_return": r} for i, r in enumerate(returns)]
     (tmp_path / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
-    return _module().summarize_run(tmp_path)
+    return summarize_run.summarize_run(tmp_path)
 
 
 def test_throughput_excludes_the_first_epoch_and_milestones_are_first_crossings(tmp_path):
@@ -45,6 +36,6 @@ def test_rule_needs_the_episode_window_of_episodes(tmp_path):
 def test_bad_records_name_the_file_and_line(tmp_path):
     (tmp_path / "metrics.jsonl").write_text('{"epoch": 1, "env_steps": 1, "wall_s": 1}\nnot json\n')
     with pytest.raises(ValueError, match=r"metrics.jsonl:2"):
-        _module().load_records(tmp_path)
+        summarize_run.load_records(tmp_path)
     with pytest.raises(FileNotFoundError, match="no metrics.jsonl"):
-        _module().load_records(tmp_path / "missing")
+        summarize_run.load_records(tmp_path / "missing")
