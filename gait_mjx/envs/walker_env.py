@@ -71,7 +71,6 @@ every physics step. Both are off by default.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Callable, Sequence
 
 import jax
@@ -82,91 +81,26 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from gait_mjx.control.pd import ControlConfig, compose_torque, leg_gravity_torque, pd_torque
+from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval
 from gait_mjx.data.reference import JOINTS, GaitReference, ReferenceError, SubjectReference, reference_state
 from gait_mjx.envs import rewards as R
 from gait_mjx.envs.anthropometry import body_segments
 from gait_mjx.envs.walker_model import (
     JOINTS_QPOS_INDEX,
-    SimOptions,
-    WalkerModelConfig,
     actuated_names,
     build_model,
 )
 
 
-class EnvConfigError(ValueError):
-    """An env option that cannot be used (names the key and the expected value)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class TerminationConfig:
-    min_hip_height_frac: float = 0.6  # of the standing leg length
-    max_trunk_pitch_rad: float = 0.8
-    min_body_height_m: float = 0.1  # knees and head
-
-
-@dataclasses.dataclass(frozen=True)
-class ResetConfig:
-    random_phase: bool = True
-    noise_q_rad: float = 0.02
-    noise_dq_radps: float = 0.1
-    # "stance_foot": root velocity such that the lowest heel/toe point is at rest (kinematically consistent
-    # with the reference joint rates, no impact at the first step); "speed": forward velocity = the
-    # subject's speed, vertical = reference hip-height rate (feet may slide at the start).
-    root_velocity: str = "stance_foot"
-
-
-@dataclasses.dataclass(frozen=True)
-class SupportConfig:
-    fraction: float = 0.0  # body-weight support, fraction of m*g carried at the trunk CoM; 0 = off
-    # harness stiffness/damping about the trunk pitch (a torque -k*pitch - c*pitch_rate on the HAT); 0 = off
-    pitch_stiffness_nm_per_rad: float = 0.0
-    pitch_damping_nms_per_rad: float = 0.0
-
-
-@dataclasses.dataclass(frozen=True)
-class WalkerEnvConfig:
-    sim: SimOptions = SimOptions()
-    model: WalkerModelConfig = WalkerModelConfig()
-    control: ControlConfig = ControlConfig()
-    reward: R.RewardConfig = R.RewardConfig()
-    termination: TerminationConfig = TerminationConfig()
-    reset: ResetConfig = ResetConfig()
-    support: SupportConfig = SupportConfig()
-    episode_length_s: float = 10.0
-    min_harmonics: int = 3
-    # where p_zhip / p_za take their reference heights: "model" = the walker's own hip and ankle heights
-    # when it holds the reference pose with the lowest heel/toe on the floor (zero for a perfect tracker);
-    # "reference" = the heights measured in the reference file (markers; 2-8 cm off the model's geometry)
-    height_reference: str = "model"
-
-    @property
-    def episode_length_steps(self) -> int:
-        return int(round(self.episode_length_s / self.sim.control_dt_s))
-
-    def validate(self) -> None:
-        self.sim.validate()
-        self.model.validate()
-        self.control.validate()
-        if self.support.pitch_stiffness_nm_per_rad < 0 or self.support.pitch_damping_nms_per_rad < 0:
-            raise EnvConfigError("support.pitch_stiffness_nm_per_rad and pitch_damping_nms_per_rad must be >= 0")
-        if not (0.0 <= self.support.fraction < 1.0):
-            raise EnvConfigError(f"support.fraction = {self.support.fraction!r}, expected 0 <= f < 1")
-        if self.episode_length_s <= 0:
-            raise EnvConfigError(f"episode_length_s = {self.episode_length_s!r} must be > 0")
-        if self.height_reference not in ("model", "reference"):
-            raise EnvConfigError(f"height_reference = {self.height_reference!r}, expected 'model' or 'reference'")
-        if self.reset.root_velocity not in ("stance_foot", "speed"):
-            raise EnvConfigError(f"reset.root_velocity = {self.reset.root_velocity!r}, expected 'stance_foot' or 'speed'")
-        if self.reward.speed_sigma_mps <= 0:
-            raise EnvConfigError(f"reward.speed_sigma_mps = {self.reward.speed_sigma_mps!r} must be > 0")
-
-
-def default_env_config() -> WalkerEnvConfig:
-    """The default env config (100 Hz control over 2 ms physics, passive ankles, no support)."""
-    return WalkerEnvConfig()
+from gait_mjx.envs.walker_config import (  # noqa: F401  (re-exported: the env's options live there)
+    EnvConfigError,
+    ResetConfig,
+    SupportConfig,
+    TerminationConfig,
+    WalkerEnvConfig,
+    default_env_config,
+)
 
 
 @struct.dataclass
