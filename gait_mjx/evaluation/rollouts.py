@@ -136,8 +136,6 @@ def run_rollouts(
     import jax
     import jax.numpy as jnp
 
-    from gait_mjx.envs.walker_env import walker_signals
-
     controllers = tuple(controllers)
     for c in controllers:
         if c not in CONTROLLERS:
@@ -187,44 +185,8 @@ def run_rollouts(
             return jnp.zeros((obs.shape[0], act_size), jnp.float32)
         return jnp.asarray(act_fn(obs), jnp.float32).reshape(obs.shape[0], act_size)
 
-    def bind(sys, kp_i, kd_i):
-        extra = {} if kp_i is None else {"_kp": kp_i, "_kd": kd_i}
-        return _bound(env, sys=sys, **extra)
-
-    def reset1(sys, kp_i, kd_i, key):
-        with bind(sys, kp_i, kd_i):
-            return env.reset(key)
-
-    def step1(sys, kp_i, kd_i, s, a):
-        with bind(sys, kp_i, kd_i):
-            return env.step(s, a)
-
-    g_axes = None if kp is None else 0
-
     def program(sys_v, kp, kd, mask, keys):
-        state = jax.vmap(reset1, in_axes=(in_axes, g_axes, g_axes, 0))(sys_v, kp, kd, keys)
-
-        def body(carry, _):
-            st, fallen = carry
-            a = policy_actions(st.obs) * mask
-            ns = jax.vmap(step1, in_axes=(in_axes, g_axes, g_axes, 0, 0))(sys_v, kp, kd, st, a)
-
-            def keep(new, old):
-                f = fallen.reshape((-1,) + (1,) * (new.ndim - 1))
-                return jnp.where(f, old, new)
-
-            ns = jax.tree.map(keep, ns, st)
-            fallen = fallen | (ns.done > 0.5)
-            sig = jax.vmap(lambda s: walker_signals(env, s))(ns)
-            sig["done"] = fallen
-            sig["reward"] = ns.reward
-            if record_qpos:
-                sig["qpos"] = ns.pipeline_state.qpos
-            return (ns, fallen), sig
-
-        fallen0 = jnp.zeros((N,), bool) | (state.done > 0.5)
-        _, sigs = jax.lax.scan(body, (state, fallen0), None, length=int(n_steps))
-        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), sigs)
+        return rollout_scan(env, policy_actions, sys_v, in_axes, kp, kd, mask, keys, n_steps, record_qpos)
 
     out = jax.jit(program)(sys_v, kp, kd, mask, keys)
     signals = {k: np.asarray(v) for k, v in out.items()}
@@ -241,6 +203,58 @@ def run_rollouts(
             "combination": int(comb[i]),
         })
     return Rollout(dt=float(env.dt), slots=slots, signals=signals, env=env)
+
+
+def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, keys, n_steps: int,
+                 record_qpos: bool = True) -> dict:
+    """The traced rollout of ``run_rollouts`` (call it inside ``jax.jit``): reset every slot with its key,
+    then ``n_steps`` steps of ``a = policy_actions(obs [N, obs_size]) * mask [N, 1]``; a slot that falls is
+    frozen and flagged in ``done`` from then on. ``kp``/``kd``: per-slot gain arrays or None (the env's).
+    Returns the signals ``{name: [N, T, ...]}`` (``walker_signals`` + ``done``, ``reward`` [, ``qpos``]).
+    Also the in-training quality check's rollout (gait_mjx.training.quality), with traced actor parameters."""
+    import jax
+    import jax.numpy as jnp
+
+    from gait_mjx.envs.walker_env import walker_signals
+
+    N = keys.shape[0]
+    g_axes = None if kp is None else 0
+
+    def bind(sys, kp_i, kd_i):
+        extra = {} if kp_i is None else {"_kp": kp_i, "_kd": kd_i}
+        return _bound(env, sys=sys, **extra)
+
+    def reset1(sys, kp_i, kd_i, key):
+        with bind(sys, kp_i, kd_i):
+            return env.reset(key)
+
+    def step1(sys, kp_i, kd_i, s, a):
+        with bind(sys, kp_i, kd_i):
+            return env.step(s, a)
+
+    state = jax.vmap(reset1, in_axes=(in_axes, g_axes, g_axes, 0))(sys_v, kp, kd, keys)
+
+    def body(carry, _):
+        st, fallen = carry
+        a = policy_actions(st.obs) * mask
+        ns = jax.vmap(step1, in_axes=(in_axes, g_axes, g_axes, 0, 0))(sys_v, kp, kd, st, a)
+
+        def keep(new, old):
+            f = fallen.reshape((-1,) + (1,) * (new.ndim - 1))
+            return jnp.where(f, old, new)
+
+        ns = jax.tree.map(keep, ns, st)
+        fallen = fallen | (ns.done > 0.5)
+        sig = jax.vmap(lambda s: walker_signals(env, s))(ns)
+        sig["done"] = fallen
+        sig["reward"] = ns.reward
+        if record_qpos:
+            sig["qpos"] = ns.pipeline_state.qpos
+        return (ns, fallen), sig
+
+    fallen0 = jnp.zeros((N,), bool) | (state.done > 0.5)
+    _, sigs = jax.lax.scan(body, (state, fallen0), None, length=int(n_steps))
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), sigs)
 
 
 def policy_act_factory(policy) -> Callable[[list[str]], Callable]:

@@ -58,6 +58,7 @@ def _flat_config(cfg) -> dict:
 
 
 def main(args: argparse.Namespace) -> int:
+    t_launch = time.monotonic()
     import warnings
 
     warnings.filterwarnings("ignore", message=".*donated buffers.*")
@@ -191,10 +192,16 @@ def main(args: argparse.Namespace) -> int:
         ts = trainer.init()
         start_epoch, wall0 = 0, 0.0
     print(f"compiling the training epoch (first epoch; setup {time.monotonic() - t_build:.1f} s so far) ...")
+    probe = None
+    if cfg.run.eval_every_epochs > 0:
+        from gait_mjx.training.quality import make_quality_probe
+
+        probe = make_quality_probe(cfg, subjects, trainer)
     logger = RunLogger(run_dir, budget.total_env_steps, trainer.env_steps(ts), progress=not args.no_progress)
     try:
         res = train_loop(trainer, ts, ck, logger, budget, start_epoch=start_epoch, log_every=cfg.run.log_every_epochs,
-                         checkpoint_every=cfg.run.checkpoint_every_epochs, meta=meta, wall_offset_s=wall0)
+                         checkpoint_every=cfg.run.checkpoint_every_epochs, meta=meta, wall_offset_s=wall0,
+                         quality=probe, eval_every=cfg.run.eval_every_epochs, setup_s=time.monotonic() - t_launch)
     finally:
         logger.close()
         ck.close()

@@ -38,6 +38,10 @@ class RunConfig:
     checkpoint_every_epochs: int = 20
     keep_checkpoints: int = 3
     checkpoint_buffer: bool = True  # include the replay buffer (resume bit-exact); off for huge buffers
+    # in-training quality (gait_mjx/training/quality.py): the evaluation's per-cycle RMSE of the actor
+    eval_every_epochs: int = 0  # every this many epochs (0 = never); plain PD once at the start
+    stop_hip_rmse_rad: float | None = None  # stop once hip RMSE <= this (and knee, if set) with no fall
+    stop_knee_rmse_rad: float | None = None  # ... knee RMSE <= this (the method: 0.028 / 0.035 rad)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +91,9 @@ RESUMABLE_KEYS = (
     "run.log_every_epochs",
     "run.checkpoint_every_epochs",
     "run.keep_checkpoints",
+    "run.eval_every_epochs",
+    "run.stop_hip_rmse_rad",
+    "run.stop_knee_rmse_rad",
 )
 
 

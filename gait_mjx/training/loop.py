@@ -58,8 +58,13 @@ def _host(m: dict) -> dict:
 
 def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budget: Budget, *, start_epoch: int,
                log_every: int = 1, checkpoint_every: int = 20, meta: dict | None = None,
-               wall_offset_s: float = 0.0) -> LoopResult:
-    """Run epochs until a stopping rule, the time cap, or Ctrl-C; a checkpoint is saved in every case."""
+               wall_offset_s: float = 0.0, quality=None, eval_every: int = 0, setup_s: float = 0.0) -> LoopResult:
+    """Run epochs until a stopping rule, the time cap, or Ctrl-C; a checkpoint is saved in every case.
+
+    ``quality`` (a :class:`gait_mjx.training.quality.QualityProbe`): plain PD's quality once at the start and
+    the actor's every ``eval_every`` epochs, logged with the epoch's record (``quality/*``, ``quality_pd/*``,
+    ``quality/wall_s`` when it was known, ``setup_s`` = the invocation's time before this loop); the run
+    stops when the probe's target is reached. ``wall_s`` includes the evaluations."""
     meta = dict(meta or {})
     per_epoch = trainer.cfg.steps_per_epoch * trainer.cfg.num_envs * trainer.benv.action_repeat
     epoch = start_epoch
@@ -69,6 +74,13 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
     t_last, steps_last, upd_last = t0, env_steps, int(np.max(jax.device_get(ts.updates)))
     last: dict = {}
     reason, finished = "", False
+    pending: dict = {}  # quality keys for the next logged record
+    if quality is not None:
+        import jax as _jax
+
+        q_pd = quality.evaluate(ts, residual=False)
+        pending = {**q_pd.record, "setup_s": round(setup_s, 3), "device": getattr(_jax.devices()[0], "device_kind", "cpu")}
+        t_last = time.monotonic()  # throughput excludes the evaluation
 
     def save(finished: bool, reason: str):
         if any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree.leaves(ts)):
@@ -94,16 +106,30 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
             last = {"_episodes": hm["episodes"], "_episode_return": hm["episode_return"]}
             reason = stop_reason(budget, env_steps, hm["episodes"], hm["episode_return"])
             over_time = budget.minutes > 0 and (now - t0) >= budget.minutes * 60.0
-            if epoch % max(1, log_every) == 0 or reason or over_time:
+            q = None
+            if quality is not None and eval_every > 0 and epoch % eval_every == 0:
+                q = quality.evaluate(ts)
+                t_q = time.monotonic()
+                pending = {**pending, **q.record, "quality/wall_s": round(wall_offset_s + t_q - t0, 3),
+                           "setup_s": round(setup_s, 3)}
+                if q.reached and not reason:
+                    reason = (f"quality target reached: hip {q.record['quality/hip_rmse_rad']:.4f} rad, "
+                              f"knee {q.record['quality/knee_rmse_rad']:.4f} rad, no fall")
+            if epoch % max(1, log_every) == 0 or reason or over_time or q is not None:
                 means, per = summarize(hm)
                 dt = max(now - t_last, 1e-9)
                 rec = {"epoch": epoch, "env_steps": env_steps, "updates": updates,
                        "wall_s": round(wall_offset_s + now - t0, 3),
                        "env_steps_per_s": (env_steps - steps_last) / dt,
                        "updates_per_s": (updates - upd_last) / dt, **means}
+                if pending:
+                    rec.update(pending)
+                    if q is not None and q.per_training:
+                        per = {**per, **q.per_training}
+                    pending = {}
                 logger.log(rec, per)
                 logger.progress(env_steps - steps_last, rec)
-                t_last, steps_last, upd_last = now, env_steps, updates
+                t_last, steps_last, upd_last = (time.monotonic() if q is not None else now), env_steps, updates
             if reason:
                 finished = True
                 break

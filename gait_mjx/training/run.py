@@ -57,6 +57,9 @@ def per_subject_randomization_fns(env, num_envs: int) -> list[Callable]:
 
 
 def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=None) -> DDPGTrainer:
+    from gait_mjx.training.quality import check_quality_config
+
+    check_quality_config(cfg.run)
     env = make_env(cfg, subjects) if env is None else env
     n = cfg.ddpg.num_envs
     if cfg.run.per_subject and len(subjects) > 1:

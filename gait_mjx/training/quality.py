@@ -1,0 +1,226 @@
+"""Quality measured inside training: the evaluation's per-cycle RMSE of the current actor, on the device.
+
+    probe = make_quality_probe(cfg, subjects, trainer)       # builds the env and the jitted rollout once
+    q = probe.evaluate(ts)                                    # QualityResult: record keys, per-training lists
+    q_pd = probe.evaluate(ts, residual=False)                 # plain PD (the residual off): the reference
+
+What it runs is what ``gait-mjx eval`` runs for the nominal mass: the env config of
+``gait_mjx.evaluation.rollouts.eval_env_config`` (phase-0 reset, no reset noise), no exploration noise, no
+auto-reset, fallen walkers frozen (``rollouts.rollout_scan``, the same traced program), for
+``rollout_steps`` control steps (2 transient + 10 kept cycles of the slowest subject + 2 strides).
+The actor's parameters and normaliser are arguments of one jitted program (compiled once, at the first
+call; the PD reference shares the compilation: the residual is a traced 0/1 mask). Its signals come to the
+host once per evaluation and go through ``gait_mjx.evaluation.metrics.walker_metrics``, the function
+``gait-mjx eval`` uses, with the same subject speed and stride time.
+
+Slots: training ``t`` evaluates the subjects of ``training_subjects[t]`` (all subjects for one shared
+training and for a sweep's members; its own subject for ``--per-subject``). ``pooled`` (per-subject runs)
+makes the run's headline quality the mean over all trainings' slots (one controller set for the 5 subjects);
+otherwise each training is a whole controller and the headline is the mean over trainings.
+
+Per controller set: ``hip_rmse_rad`` / ``knee_rmse_rad`` = mean over subjects of each subject's mean
+per-cycle RMSE (the evaluation's ``overall``; NaN if a subject had no stable cycle), ``falls`` = number
+of subjects whose rollout fell. ``reached`` = hip <= target, knee <= target, no fall, all finite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from gait_mjx.evaluation.metrics import CycleConfig, walker_metrics
+
+SIGNALS = ("q", "q_ref", "torque_nm", "foot_contact", "done", "forward_velocity_mps")
+
+
+@dataclasses.dataclass(frozen=True)
+class QualityTarget:
+    """Stop once every controller set reaches these (rad) with no fall; None = that joint not required."""
+
+    hip_rmse_rad: float | None = None
+    knee_rmse_rad: float | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.hip_rmse_rad is not None or self.knee_rmse_rad is not None
+
+
+@dataclasses.dataclass
+class QualityResult:
+    record: dict[str, float]  # quality/<...> keys for metrics.jsonl / TensorBoard (headline + per subject)
+    per_training: dict[str, list[float]]  # per training (several trainings only)
+    reached: bool  # every controller set reached the target (False without a target)
+    slots: list[dict[str, Any]]  # per slot: training, subject_id, the walker_metrics dict
+
+
+def overall(metrics: Sequence[dict]) -> dict[str, float]:
+    """Mean over walkers of each walker's mean per-cycle hip / knee RMSE (NaN if one has none), falls."""
+    def mean_of(j):
+        v = [m["rmse_rad"][j][0] if m["rmse_rad"][j] is not None else math.nan for m in metrics]
+        return float(np.mean(v)) if v else math.nan
+
+    return {"hip_rmse_rad": mean_of("hip"), "knee_rmse_rad": mean_of("knee"),
+            "falls": float(sum(bool(m["fell"]) for m in metrics))}
+
+
+def reached(q: dict[str, float], target: QualityTarget) -> bool:
+    if not target.active:
+        return False
+    for key, lim in (("hip_rmse_rad", target.hip_rmse_rad), ("knee_rmse_rad", target.knee_rmse_rad)):
+        v = q[key]
+        if not math.isfinite(v) or (lim is not None and v > lim):
+            return False
+    return q["falls"] == 0
+
+
+class QualityProbe:
+    """The jitted deterministic rollout of every training's subjects and the host-side metrics."""
+
+    def __init__(self, env, actor_apply: Callable, num_trainings: int, training_subjects: Sequence[Sequence[int]],
+                 normalize_observations: bool = True, n_steps: int | None = None, cycles: CycleConfig = CycleConfig(),
+                 target: QualityTarget = QualityTarget(), pooled: bool = False, batched: bool | None = None,
+                 device=None):
+        """``env``: a WalkerEnv built with ``eval_env_config`` and mass scales (1.0,) (``make_quality_probe``);
+        ``actor_apply(norm, params, obs)``; ``training_subjects[t]``: subject indices training t is
+        evaluated on (the same count for every training); ``batched``: the actor parameters have a leading
+        training axis (default: num_trainings > 1)."""
+        import jax
+        import jax.numpy as jnp
+
+        from gait_mjx.evaluation.rollouts import rollout_scan, rollout_steps
+
+        self.env = env
+        self.num_trainings = int(num_trainings)
+        self.batched = self.num_trainings > 1 if batched is None else bool(batched)
+        subs = [list(map(int, s)) for s in training_subjects]
+        if len(subs) != self.num_trainings or len({len(s) for s in subs}) != 1 or not subs[0]:
+            raise ValueError(f"quality: training_subjects needs one equally long, non-empty list per training "
+                             f"({self.num_trainings}), got {training_subjects!r}")
+        self.per_training = len(subs[0])
+        self.cycles, self.target, self.pooled = cycles, target, bool(pooled)
+        n_sc = len(env.mass_scales)
+        nominal = [i for i, k in enumerate(env.mass_scales) if abs(k - 1.0) < 1e-12]
+        if not nominal:
+            raise ValueError("quality: the probe's env needs the nominal mass scale 1.0")
+        comb = [s * n_sc + nominal[0] for ts in subs for s in ts]  # subject-major combinations
+        self.slots = [{"training": t, "subject_index": s, "subject_id": env.subjects[s].subject_id}
+                      for t, ts in enumerate(subs) for s in ts]
+        self.n_steps = int(n_steps or rollout_steps([env.subjects[s].stride_time_s for s in sorted({x for ts in subs for x in ts})],
+                                                    env.dt, cycles))
+        per = [env.combination_sys(c) for c in comb]
+        sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
+        in_axes = jax.tree.map(lambda _: 0, sys_v)
+        N, T, S = len(comb), self.num_trainings, self.per_training
+        keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(0), int(c)) for c in comb])  # as run_rollouts
+        act_size = int(env.action_size)
+        use_norm = bool(normalize_observations)
+        batched_params = self.batched
+
+        def program(params, stats, mask, sys_v, keys):
+            def policy_actions(obs):
+                st = stats if use_norm else None
+                if batched_params:
+                    o = obs.reshape((T, S) + obs.shape[1:])
+                    a = jax.vmap(lambda p, s_, x: actor_apply(s_, p, x), in_axes=(0, 0 if use_norm else None, 0))(params, st, o)
+                else:
+                    a = actor_apply(st, params, obs)
+                return jnp.asarray(a, jnp.float32).reshape(N, act_size)
+
+            sig = rollout_scan(env, policy_actions, sys_v, in_axes, None, None, mask, keys, self.n_steps, record_qpos=False)
+            return {k: sig[k] for k in SIGNALS}
+
+        self._program = jax.jit(program)
+        self.device = device or jax.devices()[0]
+        self._sys_v = jax.device_put(sys_v, self.device)
+        self._keys = jax.device_put(keys, self.device)
+        self._masks = {True: jax.device_put(jnp.ones((N, 1), jnp.float32), self.device),
+                       False: jax.device_put(jnp.zeros((N, 1), jnp.float32), self.device)}
+
+    def signals(self, actor_params, normalizer, residual: bool = True) -> dict[str, np.ndarray]:
+        """Every slot's recorded signals {name: [N, T, ...]} on the host (one transfer)."""
+        import jax
+
+        # committed to the probe's device: an uncommitted state (init's) and a committed one (an epoch's)
+        # would be two cache keys, i.e. a second compilation
+        actor_params, normalizer = jax.device_put((actor_params, normalizer), self.device)
+        out = self._program(actor_params, normalizer, self._masks[bool(residual)], self._sys_v, self._keys)
+        return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+
+    def metrics(self, signals: dict[str, np.ndarray]) -> list[dict]:
+        """``walker_metrics`` of every slot (what ``gait-mjx eval`` computes for the nominal mass)."""
+        out = []
+        for i, slot in enumerate(self.slots):
+            subj = self.env.subjects[slot["subject_index"]]
+            w = {k: v[i] for k, v in signals.items()}
+            out.append(walker_metrics(w, self.env.dt, self.cycles, subject_speed_mps=subj.speed_mps,
+                                      subject_stride_s=subj.stride_time_s))
+        return out
+
+    def evaluate(self, ts, residual: bool = True, prefix: str | None = None) -> QualityResult:
+        """Quality of the actor in TrainingState ``ts`` (``residual=False``: plain PD; prefix ``quality_pd``)."""
+        t0 = time.monotonic()
+        mets = self.metrics(self.signals(ts.actor_params, ts.normalizer, residual))
+        return self.summarize(mets, prefix or ("quality" if residual else "quality_pd"), time.monotonic() - t0)
+
+    def summarize(self, mets: list[dict], prefix: str = "quality", eval_s: float = 0.0) -> QualityResult:
+        T = self.num_trainings
+        by_t = [[m for m, s in zip(mets, self.slots) if s["training"] == t] for t in range(T)]
+        sets = [overall(mets)] if (self.pooled or T == 1) else [overall(b) for b in by_t]
+        head = {"hip_rmse_rad": float(np.mean([q["hip_rmse_rad"] for q in sets])),
+                "knee_rmse_rad": float(np.mean([q["knee_rmse_rad"] for q in sets])),
+                "falls": float(sum(q["falls"] for q in sets))}
+        ok = [reached(q, self.target) for q in sets]
+        rec = {f"{prefix}/{k}": v for k, v in head.items()}
+        rec[f"{prefix}/reached"] = float(all(ok)) if self.target.active else 0.0
+        rec[f"{prefix}/eval_s"] = float(eval_s)
+        per: dict[str, list[float]] = {}
+        if T > 1 and not self.pooled:
+            for k in ("hip_rmse_rad", "knee_rmse_rad", "falls"):
+                per[f"{prefix}/{k}"] = [q[k] for q in sets]
+            per[f"{prefix}/reached"] = [float(x) for x in ok]
+        # per subject: over the trainings that evaluate it (mean; falls summed)
+        for sid in dict.fromkeys(s["subject_id"] for s in self.slots):
+            ms = [m for m, s in zip(mets, self.slots) if s["subject_id"] == sid]
+            q = overall(ms)
+            for k in ("hip_rmse_rad", "knee_rmse_rad"):
+                rec[f"{prefix}/{sid}/{k}"] = q[k]
+            rec[f"{prefix}/{sid}/fell"] = q["falls"]
+            if T > 1 and not self.pooled:
+                for k in ("hip_rmse_rad", "knee_rmse_rad"):
+                    per[f"{prefix}/{sid}/{k}"] = [overall([m])[k] for m in ms]
+                per[f"{prefix}/{sid}/fell"] = [overall([m])["falls"] for m in ms]
+        slots = [{**s, "metrics": m} for s, m in zip(self.slots, mets)]
+        return QualityResult(rec, per, bool(self.target.active and all(ok)), slots)
+
+
+def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycles: CycleConfig = CycleConfig()) -> QualityProbe:
+    """The probe of a walker training (``gait_mjx.training.run.make_trainer``'s trainer): the run's subjects
+    at nominal mass on the evaluation's env config; per-subject runs evaluate each training on its subject."""
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.evaluation.rollouts import eval_env_config
+
+    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), (1.0,))
+    T = trainer.num_trainings
+    per_subject = bool(cfg.run.per_subject) and len(subjects) > 1
+    subs = [[t] for t in range(T)] if per_subject else [list(range(len(subjects)))] * T
+    target = QualityTarget(cfg.run.stop_hip_rmse_rad, cfg.run.stop_knee_rmse_rad)
+    return QualityProbe(env, trainer.networks.actor_apply, T, subs, cfg.ddpg.normalize_observations, n_steps=n_steps,
+                        cycles=cycles, target=target, pooled=per_subject, batched=trainer.batched, device=trainer.device)
+
+
+def check_quality_config(run) -> None:
+    """One-line ConfigError naming the key for a bad in-training quality setting (before anything compiles)."""
+    from gait_mjx.config import ConfigError
+
+    if run.eval_every_epochs < 0:
+        raise ConfigError(f"config key 'run.eval_every_epochs': must be >= 0 (0 = never), got {run.eval_every_epochs}")
+    for key in ("stop_hip_rmse_rad", "stop_knee_rmse_rad"):
+        v = getattr(run, key)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"config key 'run.{key}': must be > 0 rad (or none), got {v}")
+        if v is not None and run.eval_every_epochs <= 0:
+            raise ConfigError(f"config key 'run.{key}': a quality target needs run.eval_every_epochs > 0 (it is measured there)")

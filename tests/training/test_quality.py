@@ -1,0 +1,124 @@
+"""In-training quality: the probe's numbers are gait-mjx eval's, the stop rule, bad settings (fast: a
+short rollout of two synthetic subjects, one compiled probe shared by the tests)."""
+
+import dataclasses
+import math
+
+import jax
+import numpy as np
+import pytest
+
+from gait_mjx.agents.ddpg.networks import init_stats, make_networks, update_stats
+from gait_mjx.config import ConfigError, apply_overrides
+from gait_mjx.envs.synthetic import synthetic_reference
+from gait_mjx.envs.walker_env import WalkerEnv
+from gait_mjx.evaluation.metrics import CycleConfig
+from gait_mjx.evaluation.rollouts import eval_env_config
+from gait_mjx.training.config import default_train_config
+from gait_mjx.training.quality import QualityProbe, QualityTarget, check_quality_config, reached
+
+CYCLES = CycleConfig(transient_cycles=0, keep_cycles=2)
+STEPS = 330  # 3 s at 100 Hz: 2 cycles of the 1.1 s synthetic strides + slack
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = default_train_config()
+    subjects = [synthetic_reference("synA"), synthetic_reference("synB", stride_time_s=1.2, speed_mps=1.1)]
+    env = WalkerEnv(eval_env_config(cfg.env), subjects, (1.0,))
+    nets = make_networks(env.observation_size, env.action_size, (32,), (32,), actor_last_layer_scale=0.3)
+    params = nets.actor_init(jax.random.PRNGKey(1))
+    stats = update_stats(init_stats(env.observation_size), jax.random.normal(jax.random.PRNGKey(2), (64, env.observation_size)))
+    probe = QualityProbe(env, nets.actor_apply, 1, [[0, 1]], True, n_steps=STEPS, cycles=CYCLES,
+                         target=QualityTarget(10.0, 10.0))
+    ts = type("TS", (), {"actor_params": params, "normalizer": stats})()
+    return cfg, subjects, nets, params, stats, probe, ts
+
+
+def test_probe_equals_gait_mjx_eval_for_the_same_actor(setup):
+    from gait_mjx.evaluation.evaluate import SimplePolicy, evaluate
+
+    cfg, subjects, nets, params, stats, probe, ts = setup
+    q = probe.evaluate(ts)
+    q_pd = probe.evaluate(ts, residual=False)
+    pol = SimplePolicy(act=lambda obs: nets.actor_apply(stats, params, obs), observation_size=probe.env.observation_size,
+                       env_config=cfg.env, subjects=subjects)
+    res = evaluate(pol, subjects, [s.subject_id for s in subjects], mass_scales=(1.0,), cycles=CYCLES, figures=False,
+                   video=0, n_steps=STEPS, log=lambda _: None)
+    for ctrl, qq, prefix in (("policy", q, "quality"), ("pd", q_pd, "quality_pd")):
+        for sid in ("synA", "synB"):
+            m = res["subjects"][sid][ctrl]
+            assert m["cycles"]["kept"] >= 1  # the comparison is about numbers, not two Nones
+            for j in ("hip", "knee"):
+                np.testing.assert_allclose(qq.record[f"{prefix}/{sid}/{j}_rmse_rad"], m["rmse_rad"][j][0], rtol=1e-5, atol=1e-7)
+            assert qq.record[f"{prefix}/{sid}/fell"] == float(m["fell"])
+        for j in ("hip", "knee"):
+            np.testing.assert_allclose(qq.record[f"{prefix}/{j}_rmse_rad"], res["overall"][ctrl]["rmse_rad"][j][0], rtol=1e-5)
+        assert qq.record[f"{prefix}/falls"] == res["overall"][ctrl]["falls"]
+    # the residual does something, and the PD reference shares the compiled program
+    assert q.record["quality/hip_rmse_rad"] != q_pd.record["quality_pd/hip_rmse_rad"]
+    assert probe._program._cache_size() == 1
+
+
+def test_target_reached_needs_both_joints_and_no_fall():
+    t = QualityTarget(0.028, 0.035)
+    assert reached({"hip_rmse_rad": 0.02, "knee_rmse_rad": 0.03, "falls": 0.0}, t)
+    assert not reached({"hip_rmse_rad": 0.02, "knee_rmse_rad": 0.036, "falls": 0.0}, t)
+    assert not reached({"hip_rmse_rad": 0.02, "knee_rmse_rad": 0.03, "falls": 1.0}, t)
+    assert not reached({"hip_rmse_rad": math.nan, "knee_rmse_rad": 0.03, "falls": 0.0}, t)  # no stable cycle
+    assert not reached({"hip_rmse_rad": 0.0, "knee_rmse_rad": 0.0, "falls": 0.0}, QualityTarget())  # no target
+    assert reached({"hip_rmse_rad": 0.02, "knee_rmse_rad": 9.0, "falls": 0.0}, QualityTarget(0.028, None))
+
+
+def test_loop_logs_pd_and_quality_and_stops_at_the_target(setup, tmp_path):
+    """The loop on a toy trainer with a stand-in probe: PD at the start, quality every 2 epochs, stop when reached."""
+    import json
+
+    from gait_mjx.agents.ddpg.config import DDPGConfig
+    from gait_mjx.agents.ddpg.toy_env import PointMassEnv
+    from gait_mjx.agents.ddpg.train import DDPGTrainer
+    from gait_mjx.training.checkpoint import Checkpointer
+    from gait_mjx.training.logging import RunLogger
+    from gait_mjx.training.loop import Budget, train_loop
+
+    *_, probe, _ = setup
+    target = QualityTarget(0.028, 0.035)
+
+    class StandIn:  # the probe's summary over canned walker metrics: unreached at the 1st evaluation, reached at the 2nd
+        calls = 0
+
+        def evaluate(self, ts, residual=True):
+            self.calls += residual
+            v = 0.02 if (residual and self.calls >= 2) else 0.1
+            m = {"rmse_rad": {"hip": [v, 0.0], "knee": [v, 0.0]}, "fell": False}
+            saved, probe.target = probe.target, target
+            try:
+                return probe.summarize([m, m], "quality" if residual else "quality_pd")
+            finally:
+                probe.target = saved
+
+    cfg = DDPGConfig(num_envs=4, steps_per_epoch=5, batch_size=16, buffer_size=300, learning_starts=16,
+                     actor_hidden=(8,), critic_hidden=(8,), return_window=8)
+    trainer = DDPGTrainer(PointMassEnv(), cfg, episode_length=15)
+    ck = Checkpointer(tmp_path, 2, True)
+    log = RunLogger(tmp_path, progress=False)
+    res = train_loop(trainer, trainer.init(), ck, log, Budget(total_env_steps=10**9), start_epoch=0, log_every=100,
+                     checkpoint_every=0, quality=StandIn(), eval_every=2, setup_s=1.5)
+    log.close()
+    ck.close()
+    rows = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert res.finished and "quality target reached" in res.reason and res.epoch == 4
+    assert [r["epoch"] for r in rows] == [2, 4]  # logged at every evaluation even with log_every=100
+    assert rows[0]["quality_pd/hip_rmse_rad"] == 0.1 and rows[0]["quality/hip_rmse_rad"] == 0.1
+    assert rows[0]["quality/reached"] == 0.0 and "device" in rows[0]
+    assert rows[1]["quality/reached"] == 1.0 and rows[1]["setup_s"] == 1.5 and rows[1]["quality/wall_s"] >= rows[1]["wall_s"]
+
+
+def test_bad_quality_settings_are_one_line_errors():
+    cfg = default_train_config()
+    check_quality_config(cfg.run)
+    for over, key in ((["run.eval_every_epochs=-1"], "run.eval_every_epochs"),
+                      (["run.stop_hip_rmse_rad=0.028"], "run.stop_hip_rmse_rad"),
+                      (["run.eval_every_epochs=5", "run.stop_knee_rmse_rad=-1"], "run.stop_knee_rmse_rad")):
+        with pytest.raises(ConfigError, match=key):
+            check_quality_config(apply_overrides(cfg, over).run)
