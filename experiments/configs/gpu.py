@@ -14,6 +14,12 @@ would stop after ~2.5 episodes per walker.
 Measured on one H200 (experiments/results/train_gpu_nvidia-h200.json): 526 k env steps/s, 1027 updates/s;
 the rule was not reached in 15 min (444 M env steps; the statistic peaked at 181) because two of the five
 subjects' walkers walk backwards (docs/training.md, "Measured").
+
+Quality inside training (gait_mjx/training/quality.py): every 12 epochs (~5 s of training at 0.39 s per epoch
+on one H100/H200) the deterministic evaluation of the 5 subjects at nominal mass, the per-cycle hip / knee
+RMSE of ``gait-mjx eval``; the run stops at the method's 0.028 / 0.035 rad with no fall
+(``experiments/time_to_quality.py RUN_DIR`` reads the time from the log). One evaluation is one jitted
+rollout of 5 walkers over ~1700 control steps: its cost on the GPU is logged as ``quality/eval_s``.
 """
 
 import dataclasses
@@ -35,5 +41,6 @@ def config() -> TrainConfig:
             return_window=100,
         ),
         run=RunConfig(mass_scales=(0.95, 1.0, 1.05), max_episodes=1_000_000, stop_return=250.0,
-                      total_env_steps=200_000_000, checkpoint_every_epochs=50, checkpoint_buffer=False),
+                      total_env_steps=200_000_000, checkpoint_every_epochs=50, checkpoint_buffer=False,
+                      eval_every_epochs=12, stop_hip_rmse_rad=0.028, stop_knee_rmse_rad=0.035),
     )
