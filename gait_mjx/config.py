@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import pathlib
 import types
 import typing
-from typing import Any, Sequence, TypeVar
+from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 T = TypeVar("T")
 
@@ -81,6 +82,79 @@ def _parse_scalar(text: str, tp: Any, key: str) -> Any:
     if tp is str:
         return text
     raise ConfigError(f"config key '{key}': fields of type {tp} cannot be set from the command line")
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """An interval of allowed values: ``Range(lo=0, lo_open=True)`` is ``> 0``."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __contains__(self, v: float) -> bool:
+        above = v > self.lo if self.lo_open else v >= self.lo
+        below = v < self.hi if self.hi_open else v <= self.hi
+        return above and below
+
+    def __str__(self) -> str:
+        lo = None if self.lo == -math.inf else (">" if self.lo_open else ">=") + f" {self.lo:g}"
+        hi = None if self.hi == math.inf else ("<" if self.hi_open else "<=") + f" {self.hi:g}"
+        return " and ".join(x for x in (lo, hi) if x) or "finite"
+
+
+POSITIVE = Range(0.0, lo_open=True)
+NON_NEGATIVE = Range(0.0)
+AT_LEAST_ONE = Range(1.0)
+FRACTION = Range(0.0, 1.0)
+
+
+def between(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Range:
+    return Range(float(lo), float(hi), lo_open, hi_open)
+
+
+def _numbers(v: Any) -> list[float] | None:
+    """The numbers of a config value (a number, or a tuple/list of them), None if it holds none."""
+    if isinstance(v, bool) or v is None or isinstance(v, str):
+        return None
+    if isinstance(v, (int, float)):
+        return [v]
+    if isinstance(v, (tuple, list)) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        return list(v)
+    return None
+
+
+def check_numbers(cfg: Any, where: str = "", ranges: Mapping[str, Range] | None = None, error: type[Exception] = ConfigError,
+                  recurse: bool = False, label: Callable[[str], str] | None = None) -> None:
+    """Every number of dataclass ``cfg`` (fields holding a number or a tuple of numbers) must be finite, and
+    in ``ranges[field]`` where given; else ``error("<where>.<field> = <value>: expected ...")``.
+
+    Fields are found generically, so a new numeric field is checked for finiteness without touching this;
+    its range is one more entry of ``ranges``. A name in ``ranges`` that is not a field raises TypeError (a
+    stale table). ``recurse``: also check (finiteness only) nested dataclass fields. ``label(key)`` renders
+    the key in the message (e.g. the command-line flag it comes from)."""
+    ranges = dict(ranges or {})
+    names = {f.name for f in dataclasses.fields(cfg)}
+    stale = sorted(set(ranges) - names)
+    if stale:
+        raise TypeError(f"check_numbers: {type(cfg).__name__} has no fields {stale}")
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        key = f"{where}.{f.name}" if where else f.name
+        shown = label(key) if label else key
+        if dataclasses.is_dataclass(v):
+            if recurse:
+                check_numbers(v, key, None, error, True, label)
+            continue
+        nums = _numbers(v)
+        if nums is None:
+            continue
+        for x in nums:
+            if not math.isfinite(x):
+                raise error(f"{shown} = {v!r}: expected a finite number" + (f" {ranges[f.name]}" if f.name in ranges else ""))
+            if f.name in ranges and x not in ranges[f.name]:
+                raise error(f"{shown} = {v!r}: expected {ranges[f.name]}" + (" for each entry" if len(nums) > 1 or isinstance(v, tuple) else ""))
 
 
 def keys(cfg: Any, prefix: str = "") -> list[str]:
@@ -154,9 +228,13 @@ def from_dict(cls: type[T], d: dict[str, Any], where: str = "config") -> T:
 
 
 def save_config(cfg: Any, path: str | pathlib.Path) -> None:
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_dict(cfg), indent=2, sort_keys=True))
+    from gait_mjx.io_atomic import write_text
+
+    try:
+        text = json.dumps(to_dict(cfg), indent=2, sort_keys=True, allow_nan=False)
+    except ValueError as e:  # NaN/inf: JSON has no such numbers and the run could never be resumed
+        raise ConfigError(f"{path}: config holds a non-finite number ({e}); not written") from None
+    write_text(path, text)
 
 
 def load_config(cls: type[T], path: str | pathlib.Path) -> T:

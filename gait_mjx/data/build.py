@@ -277,7 +277,16 @@ def load_subject(folder: str | pathlib.Path, subject_id: str | None = None, anth
         offset = static_offsets(read_trial(static[0]), mm)
         anthro = dict(anthro, static_offsets_deg={k: float(np.degrees(v)) for k, v in offset.items()})
     trials = [process_trial(p, mm, cfg, offset) for p in dynamic]
-    return SubjectData(sid, anthro, trials, str(static[0]) if static and offset is not None else None)
+    sd = SubjectData(sid, anthro, trials, str(static[0]) if static and offset is not None else None)
+    if not sd.reference_cycles:
+        where = folder if files is None else f"subject {sid!r} (--files)"
+        if trials and all(t.condition == "fast" for t in trials):
+            raise DataError(
+                f"{where}: only fast (_{cfg.fast_tag}_) walking trials {[p.name for p in dynamic]}; the reference is "
+                f"built from preferred-speed (_C4_) or other walking trials, fast ones only add their summary"
+            )
+        raise DataError(f"{where}: no complete gait cycle in the walking trials {[p.name for p in dynamic]}")
+    return sd
 
 
 def reference_from(sd: SubjectData, harmonics: int) -> SubjectReference:

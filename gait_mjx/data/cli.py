@@ -51,16 +51,21 @@ def register(subparsers) -> None:
     a.set_defaults(func=_angles)
 
 
+_FLAGS = {"cutoff_hz": "--cutoff", "order": "--order", "max_gap_frames": "--max-gap"}  # FilterConfig field -> flag
+
+
 def _configs(args):
     from gait_mjx.data.build import BuildConfig
     from gait_mjx.data.events import EventConfig
     from gait_mjx.data.filtering import FilterConfig
     from gait_mjx.data.marker_map import load_marker_map
 
+    filt = FilterConfig(cutoff_hz=args.cutoff, order=args.order, max_gap_frames=args.max_gap)
+    filt.validate("", label=lambda key: f"{_FLAGS[key]} ({key})")
     mm = load_marker_map(args.marker_map, args.marker)
     cfg = BuildConfig(
         harmonics=getattr(args, "harmonics", 6), auto_harmonics=not getattr(args, "fixed_harmonics", False),
-        filt=FilterConfig(cutoff_hz=args.cutoff, order=args.order, max_gap_frames=args.max_gap),
+        filt=filt,
         events=EventConfig(source=args.events), use_static=not args.no_static,
     )
     return mm, cfg
@@ -70,12 +75,18 @@ def _build(args) -> int:
     from gait_mjx.data import build
     from gait_mjx.data.markers import DataError
     from gait_mjx.data.reference import save_references
+    from gait_mjx.io_atomic import refuse_input_as_output
 
     mm, cfg = _configs(args)
     src = pathlib.Path(args.source)
+    if args.files and not args.subject_id:
+        raise DataError("--files needs --subject-id ID (the subject of those trials; it names the reference and "
+                        "its row of anthropometrics.csv)")
+    if args.files:
+        refuse_input_as_output(args.out, [src / f for f in args.files] + list(args.files), "--out")
     if args.files:
         anthro = build.read_anthropometrics(src) if src.is_dir() else {}
-        sid = args.subject_id or pathlib.Path(args.files[0]).parent.name
+        sid = args.subject_id
         a = anthro.get(sid)
         if args.height is not None and args.mass is not None:
             a = dict(a or {}, height_m=args.height, mass_kg=args.mass)
@@ -121,12 +132,17 @@ def _show(args) -> int:
 
 
 def _angles(args) -> int:
+    import itertools
+
     import numpy as np
+
+    from gait_mjx.io_atomic import refuse_input_as_output, write_lines
 
     from gait_mjx.data.io import read_trial
     from gait_mjx.data.kinematics import ANGLE_NAMES, EQ_NAMES, sagittal_kinematics, static_offsets
 
     mm, cfg = _configs(args)
+    refuse_input_as_output(args.out, [args.trial, args.static], "--out")
     ms = read_trial(args.trial, units=args.units, rate_hz=args.rate)
     off = None
     if args.static and not args.no_static:
@@ -134,10 +150,7 @@ def _angles(args) -> int:
     kin = sagittal_kinematics(ms, mm, cfg.filt, off)
     names = list(ANGLE_NAMES) + list(EQ_NAMES)
     out = pathlib.Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w") as f:
-        f.write("time_s," + ",".join(f"{n}_deg" for n in names) + "\n")
-        for i, t in enumerate(kin.time_s):
-            f.write(f"{t:.4f}," + ",".join(f"{np.degrees(kin.angles[n][i]):.3f}" for n in names) + "\n")
+    rows = (f"{t:.4f}," + ",".join(f"{np.degrees(kin.angles[n][i]):.3f}" for n in names) for i, t in enumerate(kin.time_s))
+    write_lines(out, itertools.chain(["time_s," + ",".join(f"{n}_deg" for n in names)], rows))
     print(f"wrote {out}: {kin.n_frames} frames at {kin.rate_hz:g} Hz, walking direction {np.round(kin.forward_axis, 3).tolist()}")
     return 0

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.signal import butter, filtfilt
 
+from gait_mjx.config import Range, check_numbers
 from gait_mjx.data.markers import DataError, GapError, MarkerSet
 
 
@@ -25,6 +26,13 @@ class FilterConfig:
     cutoff_hz: float = 6.0
     order: int = 4
     max_gap_frames: int = 10
+
+    RANGES = {"cutoff_hz": Range(0.0, lo_open=True), "order": Range(1.0, 20.0), "max_gap_frames": Range(0.0)}
+
+    def validate(self, where: str = "filter", label=None) -> "FilterConfig":
+        """DataError naming the field of a non-finite or out-of-range value; returns self."""
+        check_numbers(self, where, self.RANGES, DataError, label=label)
+        return self
 
 
 def gap_runs(valid: np.ndarray) -> list[tuple[int, int]]:

@@ -18,6 +18,7 @@ Missing samples: NaN, and the all-zero samples some systems write for a lost mar
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import pathlib
 import re
@@ -26,6 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gait_mjx.io_atomic import write_lines, write_text
 from gait_mjx.data.markers import DataError, ForcePlate, FormatError, GaitEvent, MarkerSet, check_unique
 
 UNIT_SCALE = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
@@ -181,6 +183,16 @@ def _parse_event(label: str, context: str, time_s: float, source: str) -> GaitEv
 
 
 # ----------------------------------------------------------------------------------------------- TRC
+def _exact_cells(parts: list[str], n: int, where: str, what: str) -> list[str]:
+    """``parts`` if it holds exactly ``n`` cells (trailing empty cells beyond ``n`` are dropped), else a
+    FormatError naming ``where``: a short row would shift every later coordinate."""
+    while len(parts) > n and parts[-1].strip() == "":
+        parts = parts[:-1]
+    if len(parts) != n:
+        raise FormatError(f"{where}: {len(parts)} cells, expected {n} ({what}); the row is missing or has extra values")
+    return parts
+
+
 def read_trc(path: str | pathlib.Path, units: str | None = None, rate_hz: float | None = None) -> MarkerSet:
     """OpenSim TRC: 'PathFileType' line, header names + values (DataRate ... Units ...), marker names, X1 Y1 Z1."""
     path = pathlib.Path(path)
@@ -204,18 +216,18 @@ def read_trc(path: str | pathlib.Path, units: str | None = None, rate_hz: float 
     names = [n.strip() for n in name_row[2:] if n.strip() != ""]
     check_unique(names, str(path))
     rows = []
+    n_cells = 2 + 3 * len(names)  # Frame#, Time, X/Y/Z per marker
     for i, ln in enumerate(lines[5:], start=6):
         if not ln.strip():
             continue
-        parts = ln.split("\t")
+        parts = _exact_cells(ln.split("\t"), n_cells, f"{path}: line {i}", "Frame#, Time and X/Y/Z of each marker")
         vals_f = []
-        for v in parts[2 : 2 + 3 * len(names)]:
+        for v in parts[2:]:
             v = v.strip()
             try:
                 vals_f.append(float(v) if v else np.nan)
             except ValueError:
                 raise FormatError(f"{path}: line {i}: {v!r} is not a number") from None
-        vals_f += [np.nan] * (3 * len(names) - len(vals_f))
         rows.append(vals_f)
     if not rows:
         raise FormatError(f"{path}: TRC file has a header but no data rows")
@@ -240,13 +252,14 @@ def read_csv(path: str | pathlib.Path, units: str | None = None, rate_hz: float 
     except UnicodeDecodeError as e:
         raise FormatError(f"{path}: not a CSV text file (binary content): {e}") from e
     meta: dict[str, str] = {}
-    body = []
-    for ln in text.splitlines():
+    body, body_lines = [], []  # non-comment lines and their 1-based line numbers in the file
+    for line_no, ln in enumerate(text.splitlines(), start=1):
         if ln.startswith("#"):
             for m in re.finditer(r"(\w+)\s*=\s*([^\s,;]+)", ln):
                 meta[m.group(1).lower()] = m.group(2)
         elif ln.strip():
             body.append(ln)
+            body_lines.append(line_no)
     if not body:
         raise FormatError(f"{path}: empty CSV; expected a header row 'time,<marker>_X,<marker>_Y,<marker>_Z,...' and data rows")
     rdr = list(csv.reader(body))
@@ -278,12 +291,14 @@ def read_csv(path: str | pathlib.Path, units: str | None = None, rate_hz: float 
     incomplete = [n for n in order if set(coords[n]) != {"x", "y", "z"}]
     if incomplete:
         raise FormatError(f"{path}: markers {incomplete} lack an X, Y or Z column")
-    try:
-        data = np.array([[float(v) if v.strip() not in ("", "nan", "NaN") else np.nan for v in r] for r in rdr[1:]])
-    except ValueError as e:
-        raise FormatError(f"{path}: a data cell is not a number: {e}") from None
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise FormatError(f"{path}: every data row must have {len(header)} cells")
+    rows = []
+    for line_no, r in zip(body_lines[1:], rdr[1:]):
+        r = _exact_cells(r, len(header), f"{path}: line {line_no}", "one per header column")
+        try:
+            rows.append([float(v) if v.strip() not in ("", "nan", "NaN") else np.nan for v in r])
+        except ValueError as e:
+            raise FormatError(f"{path}: line {line_no}: a data cell is not a number: {e}") from None
+    data = np.array(rows, dtype=np.float64)
     pos = np.stack([np.stack([data[:, coords[n][a]] for a in "xyz"], axis=-1) for n in order], axis=1)
     pos = _zeros_to_nan(pos)
     if rate_hz is None and "rate_hz" in meta:
@@ -307,10 +322,8 @@ def write_csv(ms: MarkerSet, path: str | pathlib.Path, units: str = "m") -> None
     s = 1.0 / UNIT_SCALE[units]
     cols = ["time"] + [f"{n}_{a} [{units}]" for n in ms.names for a in "XYZ"]
     arr = np.concatenate([ms.time_s[:, None], ms.positions.reshape(ms.n_frames, -1) * s], axis=1)
-    with open(path, "w") as f:
-        f.write(",".join(cols) + "\n")
-        for r in arr:
-            f.write(",".join("" if not np.isfinite(v) else f"{v:.6g}" for v in r) + "\n")
+    rows = (",".join("" if not np.isfinite(v) else f"{v:.6g}" for v in r) for r in arr)
+    write_lines(path, itertools.chain([",".join(cols)], rows))
 
 
 def write_trc(ms: MarkerSet, path: str | pathlib.Path, units: str = "mm") -> None:
@@ -326,4 +339,4 @@ def write_trc(ms: MarkerSet, path: str | pathlib.Path, units: str = "mm") -> Non
     for i in range(n):
         vals = ms.positions[i].reshape(-1) * s
         out.append(f"{i + 1}\t{i / ms.rate_hz:.5f}\t" + "\t".join("" if not np.isfinite(v) else f"{v:.5f}" for v in vals))
-    path.write_text("\n".join(out) + "\n")
+    write_text(path, "\n".join(out) + "\n")

@@ -164,10 +164,10 @@ def _rounded(x: Any, digits: int = SAVE_SIGNIFICANT_DIGITS) -> Any:
 def save_references(path: str | pathlib.Path, subjects: Sequence[SubjectReference], attribution: str = DATA_ATTRIBUTION, **meta: Any) -> None:
     """Write a reference file (JSON) holding ``subjects``: compact (no indentation), floats rounded to
     ``SAVE_SIGNIFICANT_DIGITS`` significant digits; fields as ``SubjectReference.to_json``."""
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from gait_mjx.io_atomic import write_text
+
     doc = {"format": FORMAT, "attribution": attribution, **_plain(meta), "subjects": [s.to_json() for s in subjects]}
-    path.write_text(json.dumps(_rounded(doc), separators=(",", ":")))
+    write_text(path, json.dumps(_rounded(doc), separators=(",", ":")))
 
 
 def load_references(path: str | pathlib.Path, subject_ids: Sequence[str] | None = None) -> list[SubjectReference]:
