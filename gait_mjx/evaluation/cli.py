@@ -33,7 +33,10 @@ def register(subparsers) -> None:
                    help="also evaluate the subjects of this reference file as held-out (generalisation); default "
                    "assets/references/heldout.json when it exists")
     p.add_argument("--no-heldout", action="store_true", help="do not add held-out subjects")
-    p.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/eval)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="output folder (default RUN_DIR/eval, replaced on every eval); an existing --out DIR holding a "
+                   "report is refused unless --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace the report in an existing --out DIR")
     p.add_argument("--videos", type=int, default=1, help="number of subjects to render a video of (0 = none; default 1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_eval)
@@ -56,6 +59,42 @@ def register(subparsers) -> None:
     s.set_defaults(func=_sweep)
 
 
+class ArgumentError(ValueError):
+    """A command-line value out of its range (names the flag)."""
+
+
+def check_numbers(args) -> None:
+    """The numeric flags of eval/sweep, before anything is loaded or compiled."""
+    import math
+
+    if args.steps is not None and args.steps < 1:
+        raise ArgumentError(f"--steps {args.steps}: control steps per rollout must be >= 1 (omit it for enough for the cycles)")
+    if args.transient_cycles < 0:
+        raise ArgumentError(f"--transient-cycles {args.transient_cycles}: must be >= 0")
+    if args.keep_cycles < 1:
+        raise ArgumentError(f"--keep-cycles {args.keep_cycles}: must be >= 1")
+    if getattr(args, "videos", 0) < 0:
+        raise ArgumentError(f"--videos {args.videos}: must be >= 0")
+    for flag in ("kp_scales", "kd_scales"):
+        for v in getattr(args, flag, None) or ():
+            if not (math.isfinite(v) and v >= 0):
+                raise ArgumentError(f"--{flag.replace('_', '-')} {v}: factors on the gains must be finite and >= 0")
+
+
+REPORT_FILES = ("metrics.json", "report.md")
+
+
+def check_out_dir(out: pathlib.Path, overwrite: bool, flag: str = "--out") -> None:
+    """An output folder may be absent or empty; one that is a file is refused, and one that holds a report
+    (``REPORT_FILES``) only with ``overwrite``."""
+    out = pathlib.Path(out)
+    if out.exists() and not out.is_dir():
+        raise ArgumentError(f"{flag} {out} is a file; expected a folder for the report (nothing was written)")
+    if out.is_dir() and not overwrite and any((out / f).exists() for f in REPORT_FILES):
+        raise ArgumentError(f"{flag} {out} already holds a report ({', '.join(f for f in REPORT_FILES if (out / f).exists())}); "
+                            "pass --overwrite to replace it or choose another folder")
+
+
 def _cycles(args):
     from gait_mjx.evaluation.metrics import CycleConfig
 
@@ -66,13 +105,18 @@ def _eval(args) -> int:
     from gait_mjx.evaluation.evaluate import evaluate, load_run, select_subjects
     from gait_mjx.evaluation.rollouts import check_mass_scales
 
+    check_numbers(args)
     if args.mass_scales is not None:
         check_mass_scales(args.mass_scales)  # fail before loading anything
     cycles = _cycles(args)
+    out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "eval"
+    # RUN_DIR/eval is the tool's own folder (replaced by every eval); a folder the user names is kept
+    check_out_dir(out, overwrite=args.overwrite or not args.out)
     policy = load_run(args.run_dir)
     heldout = None if args.no_heldout else args.heldout
     subjects, trained, src = select_subjects(policy, args.reference, args.subjects, heldout)
-    out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "eval"
+    if out.is_dir() and any((out / f).exists() for f in REPORT_FILES):
+        print(f"eval: replacing the report in {out}")
     results = evaluate(
         policy, subjects, trained, mass_scales=args.mass_scales, cycles=cycles, out_dir=out,
         figures=not args.no_figures, video=args.videos, n_steps=args.steps, run_dir=args.run_dir, reference_source=src,
@@ -104,14 +148,18 @@ def _sweep(args) -> int:
     from gait_mjx.evaluation import sweep as S
     from gait_mjx.evaluation.rollouts import check_mass_scales
 
+    check_numbers(args)
     check_mass_scales(args.mass_scales or [1.0])
     cycles = _cycles(args)
+    if args.out and pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
+        raise ArgumentError(f"--out {args.out} is a file; expected a folder for sweep.json and sweep.md (nothing was written)")
     if args.run_dir:
         from gait_mjx.evaluation.evaluate import load_run, select_subjects
 
         policy = load_run(args.run_dir)
         subjects, _, _ = select_subjects(policy, args.reference, args.subjects, None)
-        env_config, act, obs_size = policy.env_config, policy.act, policy.observation_size
+        env_config, act, obs_size = policy.env_config, None, policy.observation_size
+        act_factory = S.policy_act_factory(policy)  # one actor, or each slot its subject's (per-subject runs)
         controllers = args.controllers or ["policy", "pd"]
         out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "sweep"
     else:
@@ -120,6 +168,7 @@ def _sweep(args) -> int:
 
         subjects = load_references(args.reference or default_reference_path(), args.subjects)
         env_config, act, obs_size = default_env_config(), None, None
+        act_factory = None
         controllers = args.controllers or ["pd"]
         if "policy" in controllers:
             raise S.RolloutError("controller 'policy' needs --run-dir (a trained run)")
@@ -132,7 +181,7 @@ def _sweep(args) -> int:
     result = S.sweep(
         env_config, subjects, act, controllers=controllers, mass_scales=args.mass_scales or [1.0],
         kp_scales=args.kp_scales, kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps,
-        noisy_reset=args.noisy_reset, observation_size=obs_size,
+        noisy_reset=args.noisy_reset, observation_size=obs_size, act_factory=act_factory,
     )
     md, js = S.write(result, out)
     print(S.table(result))

@@ -208,7 +208,8 @@ def run_rollouts(
 def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, keys, n_steps: int,
                  record_qpos: bool = True) -> dict:
     """The traced rollout of ``run_rollouts`` (call it inside ``jax.jit``): reset every slot with its key,
-    then ``n_steps`` steps of ``a = policy_actions(obs [N, obs_size]) * mask [N, 1]``; a slot that falls is
+    then ``n_steps`` steps of ``a = policy_actions(obs [N, obs_size]) * mask [N, 1]`` (exactly 0 where mask is 0,
+    whatever the policy's numbers, NaN included: plain PD never depends on them); a slot that falls is
     frozen and flagged in ``done`` from then on. ``kp``/``kd``: per-slot gain arrays or None (the env's).
     Returns the signals ``{name: [N, T, ...]}`` (``walker_signals`` + ``done``, ``reward`` [, ``qpos``]).
     Also the in-training quality check's rollout (gait_mjx.training.quality), with traced actor parameters."""
@@ -236,7 +237,7 @@ def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, ke
 
     def body(carry, _):
         st, fallen = carry
-        a = policy_actions(st.obs) * mask
+        a = jnp.where(mask != 0, policy_actions(st.obs) * mask, 0.0)  # PD slots get 0 even for NaN actions
         ns = jax.vmap(step1, in_axes=(in_axes, g_axes, g_axes, 0, 0))(sys_v, kp, kd, st, a)
 
         def keep(new, old):

@@ -22,6 +22,7 @@ from gait_mjx.evaluation.rollouts import (
     RolloutError,
     check_mass_scales,
     eval_env_config,
+    policy_act_factory,
     rollout_steps,
     run_rollouts,
     supports_gain_vmap,
@@ -56,9 +57,16 @@ def sweep(
     noisy_reset: bool = False,
     observation_size: int | None = None,
     log: Callable[[str], None] = print,
+    act_factory: Callable[[list[str]], Callable] | None = None,
 ) -> dict[str, Any]:
-    """Run the sweep; returns ``{"format", "grid", "rows": [...]}``."""
+    """Run the sweep; returns ``{"format", "grid", "rows": [...]}``.
+
+    ``act_factory(slot_subject_ids) -> act_fn`` instead of ``act_fn`` for policies that act per subject
+    (``rollouts.policy_act_factory``); :func:`sweep_policy` picks it for a TrainedPolicy."""
     from gait_mjx.envs.walker_env import WalkerEnv
+
+    if n_steps is not None and int(n_steps) < 1:
+        raise RolloutError(f"--steps {n_steps}: control steps per rollout must be >= 1 (omit it for enough for the cycles)")
 
     scales = check_mass_scales(mass_scales)
     kp_scales = _check_factors("kp scale", kp_scales)
@@ -81,11 +89,12 @@ def sweep(
             )
         kp0 = np.asarray(env._kp) if supports_gain_vmap(env) else None
         kd0 = np.asarray(env._kd) if supports_gain_vmap(env) else None
-        steps = n_steps or rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
+        steps = int(n_steps) if n_steps is not None else rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
         t0 = time.time()
         if kp0 is not None:
             gains = [(kp0 * a, kd0 * b) for a, b in grid]
-            runs = [(run_rollouts(env, act_fn, steps, controllers, gains=gains, seeds=seeds, record_qpos=False), grid)]
+            runs = [(run_rollouts(env, act_fn, steps, controllers, gains=gains, seeds=seeds, record_qpos=False,
+                                  act_factory=act_factory), grid)]
             log(f"sweep: {len(runs[0][0].slots)} walkers in one vmap, {steps} steps, {time.time() - t0:.1f} s")
         else:  # env without vmappable gains: one env per gain set
             import dataclasses
@@ -96,7 +105,8 @@ def sweep(
                 ctl = dataclasses.replace(c, kp_hip=c.kp_hip * a, kp_knee=c.kp_knee * a, kp_ankle=c.kp_ankle * a,
                                           kd_hip=c.kd_hip * b, kd_knee=c.kd_knee * b, kd_ankle=c.kd_ankle * b)
                 e = WalkerEnv(dataclasses.replace(cfg, control=ctl), group, scales)
-                runs.append((run_rollouts(e, act_fn, steps, controllers, seeds=seeds, record_qpos=False), [(a, b)]))
+                runs.append((run_rollouts(e, act_fn, steps, controllers, seeds=seeds, record_qpos=False,
+                                          act_factory=act_factory), [(a, b)]))
             log(f"sweep: {len(grid)} programs (gains not vmappable in this env), {time.time() - t0:.1f} s")
         by_id = {s.subject_id: s for s in group}
         for r, g in runs:
@@ -134,6 +144,13 @@ def sweep(
         },
         "rows": rows,
     }
+
+
+def sweep_policy(policy, env_config, subjects: Sequence, **kw) -> dict[str, Any]:
+    """:func:`sweep` of a TrainedPolicy (``load_trained_policy``) of either kind of run folder: one shared
+    actor, or one actor per subject (``per_subject``: each slot gets its subject's actor)."""
+    kw.setdefault("observation_size", policy.observation_size if hasattr(policy, "observation_size") else None)
+    return sweep(env_config, subjects, None, act_factory=policy_act_factory(policy), **kw)
 
 
 def _env_dict(env_config) -> dict[str, Any]:
@@ -175,14 +192,15 @@ def table(result: dict[str, Any]) -> str:
 
 def write(result: dict[str, Any], out_dir: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
     from gait_mjx.evaluation.report import _clean
+    from gait_mjx.io_atomic import write_text
 
     out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     jp = out_dir / "sweep.json"
-    jp.write_text(json.dumps(_clean(result), indent=1, allow_nan=False))
+    write_text(jp, json.dumps(_clean(result), indent=1, allow_nan=False))
     mp = out_dir / "sweep.md"
     g = result["grid"]
-    mp.write_text(
+    write_text(
+        mp,
         f"# Sweep\n\nbase gains {g['base_gains']}; cycles: drop {g['cycles']['transient']}, keep {g['cycles']['keep']}.\n\n"
         + table(result)
     )

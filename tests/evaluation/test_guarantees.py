@@ -1,0 +1,90 @@
+"""Issue 15, evaluation side: plain PD never depends on the policy's numbers; sweeps of per-subject runs;
+eval/sweep arguments checked before any rollout."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from gait_mjx.cli import main
+from gait_mjx.envs.synthetic import synthetic_reference
+from gait_mjx.envs.walker_env import WalkerEnv, default_env_config
+from gait_mjx.evaluation import rollouts as RO
+
+STEPS = 20
+
+
+def test_nan_policy_leaves_plain_pd_untouched():
+    env = WalkerEnv(RO.eval_env_config(default_env_config()), [synthetic_reference("syn")], (1.0,))
+    nan_act = lambda obs: np.full((obs.shape[0], env.action_size), np.nan, np.float32) + 0.0 * obs[:, :1]
+    r = RO.run_rollouts(env, nan_act, STEPS, record_qpos=False)
+    pd = r.index("syn", 1.0, "pd")
+    assert np.all(np.isfinite(r.signals["torque_nm"][pd])) and np.all(np.isfinite(r.signals["q"][pd]))
+    assert not r.signals["done"][pd].any()  # PD stands; a NaN * 0 mask made it 'fall at 0.00 s'
+    assert r.signals["done"][r.index("syn", 1.0, "policy")].all()  # the NaN policy itself is flagged
+
+
+def _per_subject_policy(subjects, action_size):
+    """A stand-in of a per-subject TrainedPolicy: ``act`` maps [T, B, obs] (one actor per training) and
+    ``subject_act(t)`` one subject's actor, as gait_mjx.training.run.load_trained_policy builds them."""
+    import jax
+    import jax.numpy as jnp
+
+    T = len(subjects)
+    w = jnp.linspace(-0.2, 0.2, T)
+
+    def one(wt, obs):
+        return jnp.tanh(wt * jnp.ones((obs.shape[0], action_size)))
+
+    return types.SimpleNamespace(
+        per_subject=True, subjects=list(subjects), action_size=action_size,
+        act=lambda obs: jax.vmap(one)(w, obs),
+        subject_act=lambda t: (lambda obs: one(w[t], obs)),
+    )
+
+
+def test_sweep_of_a_per_subject_run_routes_slots_to_their_actors():
+    from gait_mjx.evaluation import sweep as S
+
+    subjects = [synthetic_reference("s0"), synthetic_reference("s1")]
+    env = WalkerEnv(RO.eval_env_config(default_env_config()), subjects[:1], (1.0,))
+    pol = _per_subject_policy(subjects, env.action_size)
+    res = S.sweep_policy(pol, default_env_config(), subjects, controllers=("policy", "pd"), n_steps=STEPS,
+                         observation_size=env.observation_size, log=lambda _: None)
+    keys = sorted((r["subject"], r["controller"]) for r in res["rows"])
+    assert keys == [("s0", "pd"), ("s0", "policy"), ("s1", "pd"), ("s1", "policy")]
+
+
+@pytest.mark.parametrize("argv,text", [
+    (["--steps", "0"], "--steps"),
+    (["--keep-cycles", "0"], "--keep-cycles"),
+    (["--transient-cycles", "-1"], "--transient-cycles"),
+])
+def test_eval_and_sweep_numbers_are_checked_first(tmp_path, capsys, argv, text):
+    for cmd in (["eval", "--run-dir", str(tmp_path / "missing")], ["sweep"]):
+        assert main(cmd + argv) == 2
+        err = capsys.readouterr().err
+        assert text in err and "no such run folder" not in err
+
+
+def test_eval_out_that_is_a_file_is_refused_before_loading(tmp_path, capsys):
+    f = tmp_path / "out"
+    f.write_text("keep")
+    assert main(["eval", "--run-dir", str(tmp_path / "missing"), "--out", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "is a file" in err and f.read_text() == "keep"
+
+
+def test_eval_refuses_to_overwrite_an_existing_report_folder(tmp_path, capsys):
+    from gait_mjx.evaluation.cli import check_out_dir
+
+    out = tmp_path / "eval"
+    check_out_dir(out, overwrite=False)  # absent: fine
+    out.mkdir()
+    check_out_dir(out, overwrite=False)  # empty: fine
+    (out / "metrics.json").write_text("{}")
+    with pytest.raises(ValueError, match="already holds.*--overwrite"):
+        check_out_dir(out, overwrite=False)
+    check_out_dir(out, overwrite=True)
