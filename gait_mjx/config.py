@@ -157,6 +157,30 @@ def check_numbers(cfg: Any, where: str = "", ranges: Mapping[str, Range] | None 
                 raise error(f"{shown} = {v!r}: expected {ranges[f.name]}" + (" for each entry" if len(nums) > 1 or isinstance(v, tuple) else ""))
 
 
+def check_tree(cfg: Any, where: str = "", error: type[Exception] = ConfigError,
+               extra: Mapping[str, Range] | None = None) -> None:
+    """:func:`check_numbers` over a nested config: every number finite, and in the ``RANGES`` table that a
+    config class declares (a class attribute ``RANGES = {"field": Range, "sub.field": Range}``; dotted keys
+    reach into nested configs whose class, e.g. from another package, has no table of its own).
+
+    The one place configs get their ranges: a new numeric field is checked for finiteness at once, and
+    gets its range by one entry in its class's ``RANGES``."""
+    ranges = {**(getattr(type(cfg), "RANGES", None) or {}), **(extra or {})}
+    own = {k: r for k, r in ranges.items() if "." not in k}
+    nested: dict[str, dict[str, Range]] = {}
+    for k, r in ranges.items():
+        if "." in k:
+            head, rest = k.split(".", 1)
+            nested.setdefault(head, {})[rest] = r
+    check_numbers(cfg, where, own, error)
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            check_tree(v, f"{where}.{f.name}" if where else f.name, error, nested.pop(f.name, None))
+    if nested:
+        raise TypeError(f"check_tree: {type(cfg).__name__} has no nested configs {sorted(nested)}")
+
+
 def keys(cfg: Any, prefix: str = "") -> list[str]:
     """All dotted leaf keys of a config."""
     out = []

@@ -23,6 +23,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from gait_mjx.config import check_numbers
+
 
 class ControlConfigError(ValueError):
     """A control option that cannot be used."""
@@ -46,6 +48,7 @@ class ControlConfig:
     pd_at_physics_rate: bool = True  # PD re-evaluated every physics step (residual held per control step)
 
     def validate(self) -> None:
+        check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

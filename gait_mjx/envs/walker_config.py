@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from gait_mjx.config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, check_tree
 from gait_mjx.control.pd import ControlConfig
 from gait_mjx.envs import rewards as R
 from gait_mjx.envs.walker_model import SimOptions, WalkerModelConfig
@@ -24,6 +25,8 @@ class TerminationConfig:
     max_trunk_pitch_rad: float = 0.8
     min_body_height_m: float = 0.1  # knees and head
 
+    RANGES = {"min_hip_height_frac": FRACTION, "max_trunk_pitch_rad": POSITIVE, "min_body_height_m": NON_NEGATIVE}
+
 
 @dataclasses.dataclass(frozen=True)
 class ResetConfig:
@@ -34,6 +37,8 @@ class ResetConfig:
     # with the reference joint rates, no impact at the first step); "speed": forward velocity = the
     # subject's speed, vertical = reference hip-height rate (feet may slide at the start).
     root_velocity: str = "stance_foot"
+
+    RANGES = {"noise_q_rad": NON_NEGATIVE, "noise_dq_radps": NON_NEGATIVE}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,7 +69,12 @@ class WalkerEnvConfig:
     def episode_length_steps(self) -> int:
         return int(round(self.episode_length_s / self.sim.control_dt_s))
 
+    # ranges of the numeric fields (gait_mjx.config.check_tree: every number, new ones included, must also be
+    # finite; each option class may declare its own RANGES)
+    RANGES = {"episode_length_s": POSITIVE, "min_harmonics": AT_LEAST_ONE}
+
     def validate(self) -> None:
+        check_tree(self, "env", EnvConfigError)
         self.sim.validate()
         self.model.validate()
         self.control.validate()

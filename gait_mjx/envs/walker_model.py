@@ -41,6 +41,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from gait_mjx.config import NON_NEGATIVE, POSITIVE, check_numbers
 from gait_mjx.envs.anthropometry import BodySegments, Segment
 
 ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
@@ -76,7 +77,11 @@ class WalkerModelConfig:
     contact_timeconst_s: float = 0.02
     leg_offset_y_m: float = 0.09  # lateral offset of the legs (visual only: the model is planar)
 
+    RANGES = {"ankle_stiffness_nm_per_rad_per_kg": NON_NEGATIVE, "ankle_damping_nms_per_rad_per_kg": NON_NEGATIVE,
+              "joint_armature_kgm2": NON_NEGATIVE, "joint_damping_nms_per_rad": NON_NEGATIVE, "friction": POSITIVE}
+
     def validate(self) -> None:
+        check_numbers(self, "env.model", self.RANGES, WalkerModelError)
         if not (0.001 <= self.contact_timeconst_s <= 0.1):
             raise WalkerModelError(f"walker model: contact_timeconst_s = {self.contact_timeconst_s!r}, expected 0.001..0.1 s")
         if not (0.001 <= self.contact_radius_m <= 0.1):
@@ -101,11 +106,14 @@ class SimOptions:
     ls_iterations: int = 4
     integrator: str = "euler"  # euler | implicitfast | rk4
 
+    RANGES = {"timestep_s": POSITIVE, "control_dt_s": POSITIVE}
+
     @property
     def substeps(self) -> int:
         return int(round(self.control_dt_s / self.timestep_s))
 
     def validate(self) -> None:
+        check_numbers(self, "env.sim", self.RANGES, WalkerModelError)
         if not (1e-4 <= self.timestep_s <= 0.02):
             raise WalkerModelError(f"sim: timestep_s = {self.timestep_s!r}, expected 0.0001..0.02 s")
         n = self.control_dt_s / self.timestep_s

@@ -117,7 +117,7 @@ def main(args: argparse.Namespace) -> int:
         if args.config:
             cfg = build_config(args.config, overrides)
         else:
-            cfg = apply_overrides(stored, overrides)
+            cfg = apply_overrides(stored, overrides).validate()
         bad = incompatible_differences(stored, cfg)
         if bad:
             raise ConfigError(
@@ -147,10 +147,10 @@ def main(args: argparse.Namespace) -> int:
     ckpt_meta = None
     if resume and existing_epoch is not None:
         ck = Checkpointer(run_dir, cfg.run.keep_checkpoints, cfg.run.checkpoint_buffer)
-        import orbax.checkpoint as ocp
-
-        ckpt_meta = ck.manager.restore(existing_epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        ck.close()
+        try:
+            ckpt_meta = ck.latest_meta()  # the newest readable meta; the state is verified when restored
+        finally:
+            ck.close()
         done = stop_reason(budget, int(ckpt_meta["env_steps"]), ckpt_meta.get("episodes", [0]),
                            [np.nan if x is None else x for x in ckpt_meta.get("episode_return", [None])])
         if done:
@@ -185,7 +185,7 @@ def main(args: argparse.Namespace) -> int:
     if ckpt_meta is not None:
         abstract = trainer.abstract_state()
         fresh = jax.tree.map(lambda x: jax.numpy.zeros(x.shape, x.dtype), abstract.buffer)
-        ts, _ = ck.restore(abstract, fresh_buffer=fresh)
+        ts, ckpt_meta = ck.restore(abstract, fresh_buffer=fresh)  # the newest intact checkpoint (damaged ones set aside)
         start_epoch, wall0 = int(ckpt_meta["epoch"]), float(ckpt_meta.get("wall_s", 0.0))
         print(f"resuming from epoch {start_epoch} ({ckpt_meta['env_steps']} env steps)")
     else:
@@ -197,7 +197,8 @@ def main(args: argparse.Namespace) -> int:
         from gait_mjx.training.quality import make_quality_probe
 
         probe = make_quality_probe(cfg, subjects, trainer)
-    logger = RunLogger(run_dir, budget.total_env_steps, trainer.env_steps(ts), progress=not args.no_progress)
+    logger = RunLogger(run_dir, budget.total_env_steps, trainer.env_steps(ts), progress=not args.no_progress,
+                       resume_epoch=start_epoch)  # one record per epoch: later ones are redone
     try:
         res = train_loop(trainer, ts, ck, logger, budget, start_epoch=start_epoch, log_every=cfg.run.log_every_epochs,
                          checkpoint_every=cfg.run.checkpoint_every_epochs, meta=meta, wall_offset_s=wall0,

@@ -16,7 +16,7 @@ import pathlib
 from typing import Any
 
 from gait_mjx.agents.ddpg.config import DDPGConfig
-from gait_mjx.config import ConfigError, apply_overrides, to_dict
+from gait_mjx.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, ConfigError, apply_overrides, check_tree, to_dict
 from gait_mjx.envs.walker_env import WalkerEnvConfig, default_env_config
 
 CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "configs"
@@ -43,6 +43,14 @@ class RunConfig:
     stop_hip_rmse_rad: float | None = None  # stop once hip RMSE <= this (and knee, if set) with no fall
     stop_knee_rmse_rad: float | None = None  # ... knee RMSE <= this (the method: 0.028 / 0.035 rad)
 
+    # ranges for TrainConfig.validate (gait_mjx.config.check_tree; every number must also be finite)
+    RANGES = {
+        "mass_scales": POSITIVE, "episode_seconds": POSITIVE, "total_env_steps": NON_NEGATIVE,
+        "max_episodes": NON_NEGATIVE, "minutes": NON_NEGATIVE, "log_every_epochs": AT_LEAST_ONE,
+        "checkpoint_every_epochs": NON_NEGATIVE, "keep_checkpoints": AT_LEAST_ONE, "eval_every_epochs": NON_NEGATIVE,
+        "stop_hip_rmse_rad": POSITIVE, "stop_knee_rmse_rad": POSITIVE,
+    }
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
@@ -50,6 +58,15 @@ class TrainConfig:
     ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
     env: WalkerEnvConfig = dataclasses.field(default_factory=default_env_config)
     run: RunConfig = dataclasses.field(default_factory=RunConfig)
+
+    def validate(self) -> "TrainConfig":
+        """Every number finite and in its class's ``RANGES`` (errors name the dotted key), then the env's own
+        cross-field rules; before anything is built or compiled. Returns self."""
+        check_tree(self, "", ConfigError)
+        if not self.run.mass_scales:
+            raise ConfigError("run.mass_scales = (): expected at least one link-mass scale, e.g. 1.0")
+        self.env.validate()
+        return self
 
 
 def rehab_env_config() -> WalkerEnvConfig:
@@ -151,4 +168,4 @@ def default_config_name() -> str:
 
 def build_config(name: str | None, overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
     cfg = load_named_config(name or default_config_name())
-    return apply_overrides(cfg, list(overrides))
+    return apply_overrides(cfg, list(overrides)).validate()

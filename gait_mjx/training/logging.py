@@ -39,14 +39,44 @@ def _clean(x):
     return x
 
 
+def trim_metrics(path: pathlib.Path, last_epoch: int) -> int:
+    """Drop the records of ``metrics.jsonl`` after ``last_epoch`` (and a torn last line), rewriting the file
+    atomically; returns how many were dropped. A resumed run redoes those epochs: one record per epoch."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        return 0
+    keep, dropped = [], 0
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by a kill
+            dropped += 1
+            continue
+        if isinstance(rec, dict) and int(rec.get("epoch", 0)) > last_epoch:
+            dropped += 1
+            continue
+        keep.append(line)
+    if dropped:
+        from gait_mjx.io_atomic import write_lines
+
+        write_lines(path, keep)
+    return dropped
+
+
 class RunLogger:
-    def __init__(self, run_dir, total_env_steps: int = 0, initial_env_steps: int = 0, progress: bool = True):
+    def __init__(self, run_dir, total_env_steps: int = 0, initial_env_steps: int = 0, progress: bool = True,
+                 resume_epoch: int | None = None):
+        """``resume_epoch``: the epoch the run continues from; later records of metrics.jsonl are dropped."""
         self.run_dir = pathlib.Path(run_dir)
+        if resume_epoch is not None:
+            trim_metrics(self.run_dir / "metrics.jsonl", int(resume_epoch))
         self.jsonl = open(self.run_dir / "metrics.jsonl", "a")
         try:
             from tensorboardX import SummaryWriter
 
-            self.tb = SummaryWriter(str(self.run_dir / "tb"))
+            # on resume, TensorBoard drops the events logged after the checkpoint (purge_step)
+            purge = None if resume_epoch is None else int(initial_env_steps) + 1
+            self.tb = SummaryWriter(str(self.run_dir / "tb"), purge_step=purge)
         except Exception:  # tensorboardX missing or broken: JSONL still has everything
             self.tb = None
         self.bar = None

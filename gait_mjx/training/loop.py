@@ -26,6 +26,21 @@ class Budget:
     minutes: float = 0.0  # wall cap of this invocation; 0 = none
 
 
+class DivergedError(ValueError):
+    """Training produced a non-finite loss: the run stops without saving that state."""
+
+
+LOSS_KEYS = ("critic_loss", "actor_loss")
+
+
+def non_finite_losses(metrics: dict, updated: bool) -> list[str]:
+    """The LOSS_KEYS of an epoch's host metrics that hold NaN/inf for some training; none before the first
+    update (the losses are NaN by design while the buffer fills)."""
+    if not updated:
+        return []
+    return [k for k in LOSS_KEYS if k in metrics and not np.all(np.isfinite(np.asarray(metrics[k], np.float64)))]
+
+
 @dataclasses.dataclass
 class LoopResult:
     ts: Any
@@ -72,6 +87,7 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
     env_steps = trainer.env_steps(ts)
     t0 = time.monotonic()
     t_last, steps_last, upd_last = t0, env_steps, int(np.max(jax.device_get(ts.updates)))
+    upd_prev = upd_last  # updates before this epoch (losses are checked once there are updates)
     last: dict = {}
     reason, finished = "", False
     pending: dict = {}  # quality keys for the next logged record
@@ -103,6 +119,14 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
             hm = _host(m)
             now = time.monotonic()
             updates = int(np.max(jax.device_get(ts.updates)))
+            bad = non_finite_losses(hm, updates > upd_prev)
+            if bad:  # this state is not saved: the last good checkpoint stays the latest
+                good = checkpointer.latest_epoch()
+                raise DivergedError(
+                    f"epoch {epoch}: non-finite {', '.join(bad)}: training diverged (lower ddpg.actor_lr/critic_lr or "
+                    f"check the rewards); stopped without saving this state; the last good checkpoint is "
+                    + (f"epoch {good} (resume with --resume)" if good is not None else "none (no checkpoint was saved yet)"))
+            upd_prev = updates
             last = {"_episodes": hm["episodes"], "_episode_return": hm["episode_return"]}
             reason = stop_reason(budget, env_steps, hm["episodes"], hm["episode_return"])
             over_time = budget.minutes > 0 and (now - t0) >= budget.minutes * 60.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from gait_mjx.agents.ddpg.noise import NoiseConfig
+from gait_mjx.config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, ConfigError, between, check_tree
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,6 +33,23 @@ class DDPGConfig:
     # stopping rule (the method: mean return over 100 consecutive episodes above a threshold)
     return_window: int = 100  # at least this many of the last completed episodes; see episode_window
     seed: int = 0
+
+    # ranges of the numeric fields for validate() (gait_mjx.config.check_tree, which also requires every
+    # number, new fields included, to be finite); "noise.x" reaches into NoiseConfig
+    RANGES = {
+        "actor_hidden": AT_LEAST_ONE, "critic_hidden": AT_LEAST_ONE, "actor_last_layer_scale": POSITIVE,
+        "actor_lr": POSITIVE, "critic_lr": POSITIVE, "discount": FRACTION, "tau": between(0, 1, lo_open=True),
+        "batch_size": AT_LEAST_ONE, "reward_scale": POSITIVE, "buffer_size": AT_LEAST_ONE, "num_envs": AT_LEAST_ONE,
+        "steps_per_epoch": AT_LEAST_ONE, "updates_per_step": NON_NEGATIVE, "learning_starts": NON_NEGATIVE,
+        "return_window": AT_LEAST_ONE, "seed": NON_NEGATIVE,
+        "noise.sigma": NON_NEGATIVE, "noise.theta": NON_NEGATIVE, "noise.dt": POSITIVE,
+        "noise.sigma_decay": between(0, 1, hi_open=True), "noise.sigma_min": NON_NEGATIVE,
+    }
+
+    def validate(self, where: str = "ddpg") -> "DDPGConfig":
+        """ConfigError naming ``<where>.<field>`` of a non-finite or out-of-range number; returns self."""
+        check_tree(self, where, ConfigError)
+        return self
 
     @property
     def episode_window(self) -> int:
