@@ -50,6 +50,7 @@ class CWalker:
         self._coeffs = np.asarray(ref.joint_coeffs, np.float64)
         self._stride = float(ref.stride_time_s)
         self._kp, self._kd, self._lim = (np.asarray(x, np.float64) for x in (env._kp, env._kd, env._limit))
+        self._sys = jax.tree_util.tree_map(np.asarray, env.combination_sys(self.combination))
         self.phase = 0.0
 
     def set_state(self, state) -> None:
@@ -59,15 +60,21 @@ class CWalker:
         self.data.qpos[:] = np.asarray(d.qpos, np.float64)
         self.data.qvel[:] = np.asarray(d.qvel, np.float64)
         self.data.xfrc_applied[:] = np.asarray(d.xfrc_applied, np.float64)
+        self.data.time = float(d.time)
         self.phase = float(state.info["phase"])
         mujoco.mj_forward(self.model, self.data)
 
-    def step_torque(self, tau: np.ndarray) -> None:
-        sup = self.env.config.support
+    def apply_rig(self) -> None:
+        """Write the rig's forces of this physics step (the env's ``apply_rig``, in NumPy)."""
+        env, d = self.env, self.data
+        sup = env.config.support
         if sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0:
-            self.data.xfrc_applied[self.env._pelvis, 4] = (
-                -sup.pitch_stiffness_nm_per_rad * self.data.qpos[2] - sup.pitch_damping_nms_per_rad * self.data.qvel[2]
-            )
+            d.xfrc_applied[env.pelvis_body, 4] = env.harness_torque(d.qpos, d.qvel)
+        if env.uses_applied_joint_forces:
+            d.qfrc_applied[:] = env.applied_joint_forces(self._sys, d.qpos, d.qvel, d.time, xp=np)
+
+    def step_torque(self, tau: np.ndarray) -> None:
+        self.apply_rig()
         self.data.ctrl[:] = tau
         mujoco.mj_step(self.model, self.data)
 
@@ -114,14 +121,11 @@ class CWalker:
 
 def mjx_rollout_torques(env: WalkerEnv, state, taus: jax.Array, sys=None) -> tuple[jax.Array, jax.Array]:
     """MJX physics steps from an unbatched env ``state`` with torques ``taus`` [T, n_act]: (qpos, qvel) [T, nq]."""
-    m = (env.sys if sys is None else sys).model
-    sup = env.config.support
-    harness = sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0
+    sys = env.sys if sys is None else sys
+    m = sys.model
 
     def body(d, tau):
-        if harness:
-            d = d.replace(xfrc_applied=d.xfrc_applied.at[env._pelvis, 4].set(
-                -sup.pitch_stiffness_nm_per_rad * d.qpos[2] - sup.pitch_damping_nms_per_rad * d.qvel[2]))
+        d = env.apply_rig(sys, d)
         d = mjx.step(m, d.replace(ctrl=tau))
         return d, (d.qpos, d.qvel)
 

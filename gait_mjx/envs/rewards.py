@@ -18,7 +18,14 @@ p_za        sum_feet max(0, z_ankle_ref(phase) - z_ankle)^2        m^2          
             on the floor - env config ``height_reference="model"``; "reference" uses the file's heights)
 p_pd        sum_{hip,knee x 2} (q - q_ref(phase))^2               rad^2        50
 p_effort    sum_i tau_i^2 (Eq. 28, eta = scale * dt)              (N*m)^2      1e-4
+r_track     mean_{hip,knee x 2} exp(-((q - q_ref) / sigma_q)^2)    1 (0..1)     0 (off; sigma_q 0.05 rad)
+p_smooth    sum_i (a_i - a_prev_i)^2 (action rate of the residual) 1            0 (off)
 =========== ===================================================== ============ =========================
+
+``r_track`` and ``p_smooth`` are not in Eq. 27: a bounded tracking bonus (its gradient does not vanish
+near zero error the way a quadratic's does relative to the other terms, and a large error cannot swamp
+the return) and a penalty on how fast the residual changes (the method's smoothness claim). Both are off
+by default; the named configs set them (``gait_mjx.training.config.rehab_env_config``).
 
 Scale of a 10 s episode (1000 steps at 100 Hz): a perfect tracker that walks at the subject's speed
 and stays up collects r_survival + r_speed = 200 + 200 = 400 minus its effort (hip/knee torques of
@@ -35,13 +42,14 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort")
-SIGNS = {"r_speed": 1.0, "p_trunk": -1.0, "r_survival": 1.0, "p_zhip": -1.0, "p_za": -1.0, "p_pd": -1.0, "p_effort": -1.0}
+TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort", "r_track", "p_smooth")
+SIGNS = {"r_speed": 1.0, "p_trunk": -1.0, "r_survival": 1.0, "p_zhip": -1.0, "p_za": -1.0, "p_pd": -1.0, "p_effort": -1.0,
+         "r_track": 1.0, "p_smooth": -1.0}
 
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
-    """Rate scales (per second) of the seven Eq. 27 terms, and the speed tolerance."""
+    """Rate scales (per second) of the seven Eq. 27 terms and the two extra ones, and their tolerances."""
 
     r_speed: float = 20.0
     p_trunk: float = 20.0
@@ -50,7 +58,10 @@ class RewardConfig:
     p_za: float = 500.0
     p_pd: float = 50.0
     p_effort: float = 1e-4
+    r_track: float = 0.0
+    p_smooth: float = 0.0
     speed_sigma_mps: float = 0.3
+    track_sigma_rad: float = 0.05
 
     def scales(self) -> dict[str, float]:
         return {t: float(getattr(self, t)) for t in TERMS}
@@ -87,6 +98,16 @@ def p_za(ankle_heights: jax.Array, ankle_heights_ref: jax.Array) -> jax.Array:
 def p_pd(q: jax.Array, q_ref: jax.Array) -> jax.Array:
     """Imitation: sum of squared hip/knee tracking errors (rad^2)."""
     return jnp.sum(jnp.square(q - q_ref), axis=-1)
+
+
+def r_track(q: jax.Array, q_ref: jax.Array, sigma: float) -> jax.Array:
+    """Bounded tracking bonus: mean over joints of exp(-((q - q_ref) / sigma)^2), 1 at zero error."""
+    return jnp.mean(jnp.exp(-jnp.square((q - q_ref) / sigma)), axis=-1)
+
+
+def p_smooth(action: jax.Array, prev_action: jax.Array) -> jax.Array:
+    """Action rate: sum of squared changes of the residual action from the previous control step."""
+    return jnp.sum(jnp.square(action - prev_action), axis=-1)
 
 
 def p_effort(torque: jax.Array) -> jax.Array:

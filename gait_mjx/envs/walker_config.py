@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from gait_mjx.config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, check_tree
 from gait_mjx.control.pd import ControlConfig
@@ -50,6 +51,27 @@ class SupportConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class TreadmillConfig:
+    """The pelvis held fore-aft over a treadmill belt (free vertically), as a Lokomat-type trainer does.
+
+    Simulated in the frame of the belt's far end: the pelvis is carried forward at the belt speed over a
+    floor at rest (the same mechanics by Galilean invariance; ``gait_mjx.envs.rig``)."""
+
+    enabled: bool = False
+    belt_speed_scale: float = 1.0  # belt speed = this x the subject's walking speed
+    pelvis_stiffness_n_per_m_per_kg: float = 300.0  # carriage spring, x body mass (~21 kN/m at 70 kg)
+    pelvis_damping_ns_per_m_per_kg: float = 30.0  # carriage damper, x body mass (damping ratio ~0.9)
+
+
+@dataclasses.dataclass(frozen=True)
+class FootLifterConfig:
+    """Elastic foot lifters: a one-sided dorsiflexion torque k * max(0, rest - ankle) on each ankle."""
+
+    stiffness_nm_per_rad_per_kg: float = 0.0  # x body mass; 0 = off
+    rest_angle_rad: float = 0.3  # dorsiflexion at which the strap goes slack
+
+
+@dataclasses.dataclass(frozen=True)
 class WalkerEnvConfig:
     sim: SimOptions = SimOptions()
     model: WalkerModelConfig = WalkerModelConfig()
@@ -58,6 +80,8 @@ class WalkerEnvConfig:
     termination: TerminationConfig = TerminationConfig()
     reset: ResetConfig = ResetConfig()
     support: SupportConfig = SupportConfig()
+    treadmill: TreadmillConfig = TreadmillConfig()
+    lifter: FootLifterConfig = FootLifterConfig()
     episode_length_s: float = 10.0
     min_harmonics: int = 3
     # where p_zhip / p_za take their reference heights: "model" = the walker's own hip and ankle heights
@@ -88,8 +112,25 @@ class WalkerEnvConfig:
             raise EnvConfigError(f"height_reference = {self.height_reference!r}, expected 'model' or 'reference'")
         if self.reset.root_velocity not in ("stance_foot", "speed"):
             raise EnvConfigError(f"reset.root_velocity = {self.reset.root_velocity!r}, expected 'stance_foot' or 'speed'")
+        tm, lf = self.treadmill, self.lifter
+        for key, v in (("treadmill.belt_speed_scale", tm.belt_speed_scale),
+                       ("treadmill.pelvis_stiffness_n_per_m_per_kg", tm.pelvis_stiffness_n_per_m_per_kg),
+                       ("treadmill.pelvis_damping_ns_per_m_per_kg", tm.pelvis_damping_ns_per_m_per_kg),
+                       ("lifter.stiffness_nm_per_rad_per_kg", lf.stiffness_nm_per_rad_per_kg)):
+            if not (math.isfinite(float(v)) and float(v) >= 0):
+                raise EnvConfigError(f"{key} = {v!r}, expected a finite value >= 0")
+        if tm.enabled and tm.pelvis_stiffness_n_per_m_per_kg <= 0:
+            raise EnvConfigError("treadmill.pelvis_stiffness_n_per_m_per_kg must be > 0 when treadmill.enabled (the carriage holds the pelvis)")
+        if not (math.isfinite(float(lf.rest_angle_rad)) and -0.5 <= lf.rest_angle_rad <= 0.5):
+            raise EnvConfigError(f"lifter.rest_angle_rad = {lf.rest_angle_rad!r}, expected -0.5..0.5 rad (the ankle's range)")
+        if tm.enabled and self.reward.r_speed != 0:
+            raise EnvConfigError(
+                f"reward.r_speed = {self.reward.r_speed!r} rewards the pelvis speed, which the treadmill's carriage fixes; "
+                "set reward.r_speed=0 with treadmill.enabled=true (or treadmill.enabled=false for the overground walker)")
         if self.reward.speed_sigma_mps <= 0:
             raise EnvConfigError(f"reward.speed_sigma_mps = {self.reward.speed_sigma_mps!r} must be > 0")
+        if not (self.reward.track_sigma_rad > 0 and math.isfinite(self.reward.track_sigma_rad)):
+            raise EnvConfigError(f"reward.track_sigma_rad = {self.reward.track_sigma_rad!r} must be > 0")
 
 
 def default_env_config() -> WalkerEnvConfig:

@@ -59,6 +59,7 @@ Termination (``state.done``; truncation at 10 s is brax's EpisodeWrapper's, kept
     - a non-finite position or velocity (observation and reward are then zeroed).
 
 state.info: ``phase`` (at the next step's start), ``prev_action``, ``torque`` (N*m, last physics step),
+``carriage_force`` (N, the treadmill's fore-aft hold on the pelvis after the step; 0 without it),
 ``q_ref``/``dq_ref`` [7] (JOINTS order, at ``phase``), ``subject_index``, ``mass_scale``, ``rng``.
 
 Body-weight support (``support.fraction``, 0 = off): a constant vertical force fraction * m * g applied
@@ -85,6 +86,7 @@ from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval
 from gait_mjx.data.reference import JOINTS, GaitReference, ReferenceError, SubjectReference, reference_state
 from gait_mjx.envs import rewards as R
+from gait_mjx.envs import rig
 from gait_mjx.envs.anthropometry import body_segments
 from gait_mjx.envs.walker_model import (
     JOINTS_QPOS_INDEX,
@@ -95,9 +97,11 @@ from gait_mjx.envs.walker_model import (
 
 from gait_mjx.envs.walker_config import (  # noqa: F401  (re-exported: the env's options live there)
     EnvConfigError,
+    FootLifterConfig,
     ResetConfig,
     SupportConfig,
     TerminationConfig,
+    TreadmillConfig,
     WalkerEnvConfig,
     default_env_config,
 )
@@ -322,6 +326,56 @@ class WalkerEnv(Env):
         """Combination index of each of ``num_envs`` slots (as ``randomization_fn`` lays them out)."""
         return np.arange(num_envs) % len(self._sys_list)
 
+    # ------------------------------------------------------------------ the rig (gait_mjx.envs.rig)
+    @property
+    def uses_applied_joint_forces(self) -> bool:
+        """Whether the rig applies joint-space forces (pelvis carriage, foot lifters) at every physics step."""
+        return self.config.treadmill.enabled or self.config.lifter.stiffness_nm_per_rad_per_kg > 0
+
+    def belt_speed_mps(self, sys: WalkerSys) -> jax.Array:
+        """Treadmill belt speed (m/s) of a walker: belt_speed_scale x its subject's walking speed."""
+        return self.config.treadmill.belt_speed_scale * sys.ref.speed_mps
+
+    def carriage_force(self, sys: WalkerSys, qpos, qvel, time_s, xp=jnp):
+        """Fore-aft force (N) of the pelvis carriage (0 without the treadmill); ``xp`` numpy for MuJoCo C."""
+        tm = self.config.treadmill
+        if not tm.enabled:
+            return 0.0 * qpos[0]
+        mass = sys.body_mass_kg / sys.mass_scale  # the rig is set for the nominal patient
+        return rig.carriage_force_n(qpos[0], qvel[0], time_s, self.belt_speed_mps(sys),
+                                    tm.pelvis_stiffness_n_per_m_per_kg * mass, tm.pelvis_damping_ns_per_m_per_kg * mass)
+
+    def applied_joint_forces(self, sys: WalkerSys, qpos, qvel, time_s, xp=jnp):
+        """``qfrc_applied`` [nv] of the rig: the carriage on root_x, the foot lifters on the ankles."""
+        lf = self.config.lifter
+        mass = sys.body_mass_kg / sys.mass_scale
+        f = xp.zeros(self.mj_models[0].nv, dtype=qpos.dtype)
+        fx = self.carriage_force(sys, qpos, qvel, time_s, xp)
+        lift = rig.lifter_torque_nm(qpos[self._ankle_q], lf.stiffness_nm_per_rad_per_kg * mass, lf.rest_angle_rad, xp)
+        if xp is np:
+            f[0] = fx
+            f[self._ankle_q] = lift
+            return f
+        return f.at[0].set(fx).at[self._ankle_q].set(lift)
+
+    def harness_torque(self, qpos, qvel):
+        """Trunk-harness pitch torque (N*m); applied as ``xfrc_applied[pelvis, 4]``."""
+        sup = self.config.support
+        return rig.harness_pitch_torque_nm(qpos[2], qvel[2], sup.pitch_stiffness_nm_per_rad, sup.pitch_damping_nms_per_rad)
+
+    def apply_rig(self, sys: WalkerSys, d: mjx.Data) -> mjx.Data:
+        """``d`` with the rig's forces of this physics step (harness, carriage, lifters) written in."""
+        sup = self.config.support
+        if sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0:
+            d = d.replace(xfrc_applied=d.xfrc_applied.at[self._pelvis, 4].set(self.harness_torque(d.qpos, d.qvel)))
+        if self.uses_applied_joint_forces:
+            d = d.replace(qfrc_applied=self.applied_joint_forces(sys, d.qpos, d.qvel, d.time))
+        return d
+
+    @property
+    def pelvis_body(self) -> int:
+        return int(self._pelvis)
+
     # ------------------------------------------------------------------ helpers
     def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array) -> jax.Array:
         rs = reference_state(sys.ref, phase)
@@ -412,6 +466,7 @@ class WalkerEnv(Env):
             "phase": phase,
             "prev_action": prev_action,
             "torque": jnp.zeros(self._n_act, jnp.float32),
+            "carriage_force": jnp.zeros((), jnp.float32),
             "q_ref": rs.q.astype(jnp.float32),
             "dq_ref": rs.dq.astype(jnp.float32),
             "subject_index": sys.subject_index,
@@ -431,8 +486,6 @@ class WalkerEnv(Env):
         rate = 1.0 / sys.ref.stride_time_s
         d0 = state.pipeline_state
         tau_hold = self._torque(sys, d0, phase0, action)
-        sup = cfg.support
-        harness = sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0
 
         def substep(carry, j):
             d, tau_sq = carry
@@ -441,9 +494,7 @@ class WalkerEnv(Env):
                 tau = self._torque(sys, d, ph, action)
             else:
                 tau = tau_hold
-            if harness:
-                d = d.replace(xfrc_applied=d.xfrc_applied.at[self._pelvis, 4].set(
-                    -sup.pitch_stiffness_nm_per_rad * d.qpos[2] - sup.pitch_damping_nms_per_rad * d.qvel[2]))
+            d = self.apply_rig(sys, d)
             d = mjx.step(m, d.replace(ctrl=tau))
             return (d, tau_sq + jnp.square(tau)), tau
 
@@ -465,6 +516,8 @@ class WalkerEnv(Env):
             "p_za": R.p_za(ankle_z, z_ref[1:3]),
             "p_pd": R.p_pd(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref]),
             "p_effort": jnp.sum(tau_sq) / self._substeps,  # Eq. 28 over the control step (mean tau^2)
+            "r_track": R.r_track(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref], cfg.reward.track_sigma_rad),
+            "p_smooth": R.p_smooth(action, state.info["prev_action"]),
         }
         reward, parts = R.combine(raw, cfg.reward, self._dt)
         obs = self._obs(sys, d, phase, action)
@@ -475,6 +528,7 @@ class WalkerEnv(Env):
         info = dict(state.info)
         info.update(
             phase=phase, prev_action=action, torque=tau_last,
+            carriage_force=jnp.asarray(self.carriage_force(sys, d.qpos, d.qvel, d.time), jnp.float32),
             q_ref=rs.q.astype(jnp.float32), dq_ref=rs.dq.astype(jnp.float32),
         )
         return state.replace(pipeline_state=d, obs=obs, reward=reward.astype(jnp.float32), done=done, metrics=metrics, info=info)
@@ -493,6 +547,7 @@ def walker_signals(env: WalkerEnv, state: State) -> dict[str, jax.Array]:
         "hip_height_m": d.qpos[1],
         "ankle_heights_m": d.site_xpos[env._ankle_sites, 2],
         "forward_velocity_mps": d.qvel[0],
+        "carriage_force_n": state.info["carriage_force"],
         "phase": state.info["phase"],
     }
 

@@ -25,14 +25,24 @@ def test_combine_signs_scales_and_sum():
     for t in R.TERMS:
         assert float(parts[t]) == pytest.approx(R.SIGNS[t] * getattr(cfg, t) * 0.01, rel=1e-6)
     assert float(total) == pytest.approx(sum(float(v) for v in parts.values()), rel=1e-6)
-    assert {t for t in R.TERMS if R.SIGNS[t] > 0} == {"r_speed", "r_survival"}
+    assert {t for t in R.TERMS if R.SIGNS[t] > 0} == {"r_speed", "r_survival", "r_track"}
 
 
 def test_perfect_tracker_episode_scale():
     """A walker exactly on the reference at the subject's speed for 10 s at 100 Hz, with ~30 N*m rms torques."""
     cfg = R.RewardConfig()
     raw = {"r_speed": 1.0, "p_trunk": 0.0, "r_survival": 1.0, "p_zhip": 0.0, "p_za": 0.0, "p_pd": 0.0,
-           "p_effort": 4 * 30.0**2}
+           "p_effort": 4 * 30.0**2, "r_track": 1.0, "p_smooth": 0.0}
     per_step, _ = R.combine({k: jnp.float32(v) for k, v in raw.items()}, cfg, dt=0.01)
     episode = 1000 * float(per_step)
     assert 380 < episode < 400  # well above the method's stopping threshold of 250
+
+
+def test_r_track_is_bounded_and_p_smooth_is_the_action_rate():
+    q_ref = jnp.zeros(4)
+    assert float(R.r_track(q_ref, q_ref, 0.05)) == pytest.approx(1.0)
+    assert float(R.r_track(q_ref + 0.05, q_ref, 0.05)) == pytest.approx(float(jnp.exp(-1.0)), rel=1e-5)
+    assert 0.0 <= float(R.r_track(q_ref + 10.0, q_ref, 0.05)) < 1e-6  # bounded: a huge error costs at most the bonus
+    a, prev = jnp.array([0.5, -0.5, 0.0, 1.0]), jnp.array([0.0, 0.0, 0.0, 0.0])
+    assert float(R.p_smooth(a, prev)) == pytest.approx(1.5)
+    assert float(R.p_smooth(a, a)) == 0.0
