@@ -56,9 +56,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[pathlib.Path]:
         yield tmp
         _fsync(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        if isinstance(e, OSError) and not e.filename:  # e.g. a full disk: name the file being written
+            raise OSError(e.errno, f"{e.strerror or e} (writing it failed; the previous file, if any, is unchanged)",
+                          str(path)) from e
         raise
 
 

@@ -9,6 +9,13 @@ import numpy as np
 
 from gait_mjx.data.fourier import design_matrix
 from gait_mjx.data.reference import HEIGHTS, JOINTS, SubjectReference
+from gait_mjx.io_atomic import atomic_path
+
+
+def _save(fig, path: pathlib.Path, dpi: int) -> None:
+    """savefig through a temporary file in the same folder (atomic: never half a PNG)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
 
 PANELS = (("hip_r", "hip flexion"), ("knee_r", "knee flexion"), ("ankle_r", "ankle dorsiflexion"), ("trunk", "trunk lean"),
           ("hip_l", "left hip flexion"), ("knee_l", "left knee flexion"), ("ankle_l", "left ankle dorsiflexion"))
@@ -58,7 +65,7 @@ def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path,
     fig.suptitle("Reference joint angles, mean +- 1 sd over the cycles used")
     fig.tight_layout()
     files.append(out / "angles.png")
-    fig.savefig(files[-1], dpi=dpi)
+    _save(fig, files[-1], dpi)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharex=True)
@@ -73,7 +80,7 @@ def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path,
     fig.suptitle("Hip and ankle heights over the gait cycle (cf. the article's Fig. 2)")
     fig.tight_layout()
     files.append(out / "heights.png")
-    fig.savefig(files[-1], dpi=dpi)
+    _save(fig, files[-1], dpi)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharex=True)
@@ -87,6 +94,6 @@ def write_figures(refs: Sequence[SubjectReference], out_dir: str | pathlib.Path,
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     files.append(out / "eq_angles.png")
-    fig.savefig(files[-1], dpi=dpi)
+    _save(fig, files[-1], dpi)
     plt.close(fig)
     return files
