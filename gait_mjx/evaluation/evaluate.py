@@ -146,6 +146,15 @@ def _check_compatible(env, policy) -> None:
         )
 
 
+def rig_summary(env_cfg) -> dict[str, Any]:
+    """The rehabilitation rig the rollouts ran in (body-weight support, harness, treadmill, foot lifters)."""
+    sup, tm, lf = env_cfg.support, env_cfg.treadmill, env_cfg.lifter
+    return {"body_weight_support_frac": sup.fraction, "trunk_harness_nm_per_rad": sup.pitch_stiffness_nm_per_rad,
+            "trunk_harness_nms_per_rad": sup.pitch_damping_nms_per_rad,
+            "treadmill": bool(tm.enabled), "belt_speed_scale": tm.belt_speed_scale,
+            "foot_lifter_nm_per_rad_per_kg": lf.stiffness_nm_per_rad_per_kg, "foot_lifter_rest_angle_rad": lf.rest_angle_rad}
+
+
 def reference_heights(subject, phase: np.ndarray, coeffs: np.ndarray | None = None) -> np.ndarray:
     """Reference hip and ankle heights [T, 3] at ``phase`` [T] (NumPy Fourier evaluation) from ``coeffs``
     [3, 2H+1], by default the subject's measured ones."""
@@ -212,6 +221,7 @@ def evaluate(
     results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
     results["protocol"]["deterministic_reset"] = deterministic_reset
     results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))}
+    results["rig"] = rig_summary(env_cfg)
     by_id = {s.subject_id: s for s in subjects}
     if out_dir is not None:
         out_dir = pathlib.Path(out_dir)

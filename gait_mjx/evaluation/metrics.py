@@ -57,6 +57,9 @@ class CycleConfig:
     min_on_s: float = 0.03  # contacts shorter than this are brief touches (dropped)
     min_interval_s: float = 0.4  # strikes closer together than this are chatter (stride >= 0.4 s)
     min_interval_stride_frac: float = 0.5  # ... or closer than this fraction of the subject's stride time
+    # a cycle is a stride only if strike-to-strike lies within this fraction of the subject's stride time;
+    # other cycles (strikes of a dragging foot, stumbles) are flagged and not kept as stable cycles
+    stride_tolerance_frac: float = 0.15
     error_threshold_rad: float = 0.1
 
     def __post_init__(self):
@@ -181,18 +184,31 @@ def find_strikes(contact: np.ndarray, dt: float, cfg: CycleConfig = CycleConfig(
     return np.asarray(out, dtype=np.int64)
 
 
-def segment_cycles(strikes: Sequence[int], end: int | None = None, cfg: CycleConfig = CycleConfig()) -> dict[str, Any]:
+def segment_cycles(strikes: Sequence[int], end: int | None = None, cfg: CycleConfig = CycleConfig(),
+                   stride_steps: float | None = None) -> dict[str, Any]:
     """Split a record at ``strikes`` into cycles [start, stop) and choose the stable ones.
 
     Cycles ending after ``end`` (the first fallen sample, or None) are not usable. Returns
-    ``{"all": [(s, e), ...], "kept": [...], "transient": [...], "enough": bool}`` where ``kept`` holds up to
-    ``keep_cycles`` cycles after ``transient_cycles`` dropped ones; ``enough`` says whether all were found.
+    ``{"all": [(s, e), ...], "kept": [...], "transient": [...], "not_strides": [...], "enough": bool}`` where
+    ``kept`` holds up to ``keep_cycles`` cycles after ``transient_cycles`` dropped ones; ``enough`` says
+    whether all were found. With ``stride_steps`` (the subject's stride time in samples), a cycle whose
+    length is off it by more than ``cfg.stride_tolerance_frac`` is no stride: it goes to ``not_strides``
+    (those met before the last kept cycle, or all if fewer were kept) instead of ``kept``.
     """
     s = [int(x) for x in strikes]
     cycles = [(a, b) for a, b in zip(s[:-1], s[1:]) if end is None or b <= end]
     transient = cycles[: cfg.transient_cycles]
-    kept = cycles[cfg.transient_cycles : cfg.transient_cycles + cfg.keep_cycles]
-    return {"all": cycles, "transient": transient, "kept": kept, "enough": len(kept) == cfg.keep_cycles}
+    rest = cycles[cfg.transient_cycles :]
+    kept, not_strides = [], []
+    for a, b in rest:
+        if len(kept) == cfg.keep_cycles:
+            break
+        if stride_steps is not None and abs((b - a) - stride_steps) > cfg.stride_tolerance_frac * stride_steps:
+            not_strides.append((a, b))
+        else:
+            kept.append((a, b))
+    return {"all": cycles, "transient": transient, "kept": kept, "not_strides": not_strides,
+            "enough": len(kept) == cfg.keep_cycles}
 
 
 def per_cycle_rmse(err: np.ndarray, cycles: Sequence[tuple[int, int]]) -> np.ndarray:
@@ -254,7 +270,8 @@ def walker_metrics(
     if subject_stride_s is not None:  # a strike sooner than half a stride after the last one is no new cycle
         cfg = dataclasses.replace(cfg, min_interval_s=max(cfg.min_interval_s, cfg.min_interval_stride_frac * float(subject_stride_s)))
     strikes = find_strikes(contact[:usable, 0], dt, cfg)
-    seg = segment_cycles(strikes, end=usable, cfg=cfg)
+    seg = segment_cycles(strikes, end=usable, cfg=cfg,
+                         stride_steps=None if subject_stride_s is None else float(subject_stride_s) / dt)
     kept = seg["kept"]
     cols = [JOINTS.index(j) for j in TRACKED]
     err = q[:, cols] - q_ref[:, cols]  # [T, 4]
@@ -269,6 +286,8 @@ def walker_metrics(
             "kept": len(kept),
             "enough": bool(seg["enough"]),
             "kept_ranges_s": [[a * dt, b * dt] for a, b in kept],
+            "not_strides": len(seg["not_strides"]),
+            "not_stride_durations_s": [float((b - a) * dt) for a, b in seg["not_strides"]],
             "strike_times_s": [float(s * dt) for s in strikes],
         },
     }
@@ -313,6 +332,9 @@ def walker_metrics(
         if "forward_velocity_mps" in signals:
             v = np.asarray(signals["forward_velocity_mps"], dtype=np.float64).reshape(T)
             out["speed_mps"] = float(np.mean(v[a0:b1]))
+        if "carriage_force_n" in signals:  # the treadmill's pelvis hold: ~0 when the walker walks by itself
+            f = np.asarray(signals["carriage_force_n"], dtype=np.float64).reshape(T)
+            out["carriage_force_n"] = _ms(f[a0:b1])
         out["stride_time_s"] = _ms(np.array([(b - a) * dt for a, b in kept]))
     else:  # no stable cycle: the same keys, without values (null in JSON)
         keys = tuple(LEG_GROUPS) + TRACKED

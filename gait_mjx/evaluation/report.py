@@ -75,6 +75,20 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         f"{P['transient_cycles']} cycles are dropped as transient and the next {P['keep_cycles']} kept. RMSE per cycle, "
         f"then mean ± sd (sample sd) over the kept cycles; hip/knee = both legs averaged."
     )
+    rig = results.get("rig") or {}
+    if rig:
+        L.append("")
+        parts = [f"{100 * rig.get('body_weight_support_frac', 0):.0f} % body-weight support",
+                 f"trunk harness {rig.get('trunk_harness_nm_per_rad', 0):g} N·m/rad"]
+        if rig.get("treadmill"):
+            parts.append(f"treadmill: pelvis held fore-aft over a belt at {rig.get('belt_speed_scale', 1):g} x the subject's "
+                         "speed, free vertically")
+        if rig.get("foot_lifter_nm_per_rad_per_kg"):
+            parts.append(f"elastic foot lifters {rig['foot_lifter_nm_per_rad_per_kg']:g} N·m/rad/kg "
+                         f"(slack at {rig.get('foot_lifter_rest_angle_rad', 0):g} rad dorsiflexion)")
+        L.append("The rig (a departure from the method, whose robot walks unsupported): " + "; ".join(parts) + ". "
+                 "Cycles whose strike-to-strike time is off the subject's stride by more than "
+                 f"{100 * P.get('stride_tolerance_frac', 0.15):.0f} % are not strides and are not kept.")
     gains = results.get("control") or {}
     if gains:
         L.append("")

@@ -55,6 +55,7 @@ def assemble(
             "keep_cycles": cycles.keep_cycles,
             "error_threshold_rad": cycles.error_threshold_rad,
             "strike_debounce": {"min_off_s": cycles.min_off_s, "min_on_s": cycles.min_on_s, "min_interval_s": cycles.min_interval_s},
+            "stride_tolerance_frac": cycles.stride_tolerance_frac,
             "mass_scales": list(scales),
             "pd_baseline": "same env, same gains and torque limits, residual action zero (= control.residual_scale_nm 0)",
         },
@@ -87,6 +88,13 @@ def assemble(
                 results["notes"].append(
                     f"{sid} / {ctrl}: walks at {m['speed_mps']:.2f} m/s against the subject's {s.speed_mps:.2f} m/s "
                     f"({100 * ratio:.0f} %) - not the subject's gait, whatever its tracking numbers say"
+                )
+            ns = m["cycles"].get("not_strides", 0)
+            if ns:
+                durs = ", ".join(f"{x:.2f}" for x in m["cycles"]["not_stride_durations_s"][:6])
+                results["notes"].append(
+                    f"{sid} / {ctrl}: {ns} cycle(s) of {durs} s are not strides (the subject's stride is "
+                    f"{s.stride_time_s:.2f} s +- {100 * cycles.stride_tolerance_frac:.0f} %): not counted as stable cycles"
                 )
             if not m["cycles"]["enough"]:
                 if m["cycles"]["kept"] == 0 and m["fell"]:

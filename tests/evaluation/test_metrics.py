@@ -76,6 +76,31 @@ def test_segment_drops_transient_and_keeps_ten():
     assert len(seg["kept"]) == 5 and not seg["enough"]  # cycles after a fall at 750 are dropped
 
 
+def test_cycles_that_are_not_strides_are_flagged_and_not_kept():
+    # strides of 100 samples, then a dragging foot's extra strike splits one stride into 40 + 60 samples
+    strikes = [0, 100, 200, 300, 340, 400, 500, 600, 700, 800, 900]
+    cfg = M.CycleConfig(transient_cycles=2, keep_cycles=6)
+    seg = M.segment_cycles(strikes, cfg=cfg, stride_steps=100)
+    assert seg["not_strides"] == [(300, 340), (340, 400)]
+    assert seg["kept"] == [(200, 300), (400, 500), (500, 600), (600, 700), (700, 800), (800, 900)] and seg["enough"]
+    assert M.segment_cycles(strikes, cfg=cfg)["kept"][1] == (300, 340)  # without the subject's stride: counted
+    # within the tolerance (15 %) a cycle is a stride; beyond it, not
+    assert M.segment_cycles([0, 100, 214], cfg=M.CycleConfig(transient_cycles=0, keep_cycles=2), stride_steps=100)["not_strides"] == []
+    assert M.segment_cycles([0, 100, 216], cfg=M.CycleConfig(transient_cycles=0, keep_cycles=2), stride_steps=100)["not_strides"] == [(100, 216)]
+
+
+def test_walker_metrics_reports_and_skips_non_strides():
+    dt, T = 0.01, 1500
+    on = np.zeros(T, bool)
+    for t0 in list(range(30, T - 60, 100)) + [590]:  # one extra strike at 5.9 s (the one at 6.3 s is then chatter)
+        on[t0:t0 + 25] = True
+    q = np.zeros((T, 7))
+    sig = {"q": q, "q_ref": q, "torque_nm": np.zeros((T, 4)), "foot_contact": np.stack([on, on], 1).astype(float)}
+    m = M.walker_metrics(sig, dt, M.CycleConfig(transient_cycles=1, keep_cycles=10), subject_stride_s=1.0)
+    assert m["cycles"]["not_strides"] == 2 and m["cycles"]["kept"] == 10
+    assert all(abs((b - a) - 1.0) < 0.02 for a, b in m["cycles"]["kept_ranges_s"])
+
+
 def test_time_to_threshold_on_decaying_error():
     dt = 0.001
     t = np.arange(0, 5, dt)
