@@ -26,7 +26,7 @@ def config() -> TrainConfig:
             actor_hidden=(256, 128), critic_hidden=(256, 128), actor_lr=3e-4, critic_lr=1e-3, discount=0.99,
             tau=5e-3, batch_size=256, grad_clip_norm=1.0, buffer_size=300_000,
             num_envs=32, steps_per_epoch=100, updates_per_step=2, learning_starts=5_000,
-            normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.2),
+            normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.1),
             return_window=100,
         ),
         run=RunConfig(total_env_steps=1_000_000, max_episodes=0, stop_return=None, minutes=12.0,

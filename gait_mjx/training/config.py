@@ -82,15 +82,37 @@ def rehab_env_config() -> WalkerEnvConfig:
       the residual learnt to stay up and keep speed but cut tracking error by only 10 % (26-30 % with 500;
       same cpu config, experiments/compare_pd.py).
 
-    The free walker is ``--set env.support.fraction=0 env.support.pitch_stiffness_nm_per_rad=0
-    env.support.pitch_damping_nms_per_rad=0``.
+    * The treadmill (``env.treadmill``): the pelvis held fore-aft over a belt at the subject's walking
+      speed, free vertically, as a Lokomat-type trainer holds it; and elastic foot lifters
+      (``env.lifter``: 4 N*m/rad per kg, slack at 0.4 rad dorsiflexion) that lift the forefoot in swing.
+      Without them the swing foot of 3 of the 5 default subjects is below the floor in the reference pose
+      (docs/envs.md) and their walkers drag it and drift backwards; with them every default subject's
+      plain PD walks at the subject's stride time (docs/envs.md, "The rig"). ``r_speed`` is off: the
+      carriage sets the pelvis speed (the env refuses it with the treadmill on).
+
+    * PD gains Kp 1200 / 800 N*m/rad, Kd 40 / 20 N*m*s/rad (hip / knee; 4 x and 2 x the env's): the best plain
+      PD of ``gait-mjx sweep --kp-scales 1 2 4 --kd-scales 1 2`` on this rig (lowest RMSE, no fall, every
+      cycle a stride; docs/envs.md), so that the residual is measured against the stiffest PD that tracks
+      best, not a weakened one. Residual authority 30 N*m per unit action.
+    * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
+      is largest near the errors left by that PD, 0.01-0.03 rad) and an action-rate penalty ``p_smooth``
+      (20 per s) for a smooth residual.
+
+    The overground walker is ``--set env.treadmill.enabled=false env.lifter.stiffness_nm_per_rad_per_kg=0
+    env.reward.r_speed=20``; the free one also drops the support (``env.support.fraction=0
+    env.support.pitch_stiffness_nm_per_rad=0 env.support.pitch_damping_nms_per_rad=0``).
     """
     env = default_env_config()
     return dataclasses.replace(
         env,
         support=dataclasses.replace(env.support, fraction=0.8, pitch_stiffness_nm_per_rad=300.0,
                                     pitch_damping_nms_per_rad=30.0),
-        reward=dataclasses.replace(env.reward, p_pd=500.0),
+        treadmill=dataclasses.replace(env.treadmill, enabled=True),
+        lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
+        control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
+                                    residual_scale_nm=30.0),
+        reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
+                                   p_smooth=20.0),
     )
 
 
