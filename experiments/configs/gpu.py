@@ -37,7 +37,7 @@ def config() -> TrainConfig:
             actor_hidden=(256, 128), critic_hidden=(256, 128), actor_lr=3e-4, critic_lr=1e-3, discount=0.99,
             tau=5e-3, batch_size=4096, grad_clip_norm=1.0, buffer_size=2_000_000,
             num_envs=4096, steps_per_epoch=50, updates_per_step=8, learning_starts=100_000,
-            normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.2),
+            normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.1),
             return_window=100,
         ),
         run=RunConfig(mass_scales=(0.95, 1.0, 1.05), max_episodes=1_000_000, stop_return=250.0,
