@@ -146,7 +146,7 @@ def _print_summary(results) -> None:
 
 def _sweep(args) -> int:
     from gait_mjx.evaluation import sweep as S
-    from gait_mjx.evaluation.rollouts import check_mass_scales
+    from gait_mjx.evaluation.rollouts import check_mass_scales, policy_act_factory
 
     check_numbers(args)
     check_mass_scales(args.mass_scales or [1.0])
@@ -159,7 +159,7 @@ def _sweep(args) -> int:
         policy = load_run(args.run_dir)
         subjects, _, _ = select_subjects(policy, args.reference, args.subjects, None)
         env_config, act, obs_size = policy.env_config, None, policy.observation_size
-        act_factory = S.policy_act_factory(policy)  # one actor, or each slot its subject's (per-subject runs)
+        act_factory = policy_act_factory(policy)  # one actor, or each slot its subject's (per-subject runs)
         controllers = args.controllers or ["policy", "pd"]
         out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "sweep"
     else:

@@ -22,7 +22,6 @@ from gait_mjx.evaluation.rollouts import (
     RolloutError,
     check_mass_scales,
     eval_env_config,
-    policy_act_factory,
     rollout_steps,
     run_rollouts,
     supports_gain_vmap,
@@ -62,7 +61,7 @@ def sweep(
     """Run the sweep; returns ``{"format", "grid", "rows": [...]}``.
 
     ``act_factory(slot_subject_ids) -> act_fn`` instead of ``act_fn`` for policies that act per subject
-    (``rollouts.policy_act_factory``); :func:`sweep_policy` picks it for a TrainedPolicy."""
+    (``rollouts.policy_act_factory(policy)``: one actor, or each slot its subject's on per-subject runs)."""
     from gait_mjx.envs.walker_env import WalkerEnv
 
     if n_steps is not None and int(n_steps) < 1:
@@ -144,13 +143,6 @@ def sweep(
         },
         "rows": rows,
     }
-
-
-def sweep_policy(policy, env_config, subjects: Sequence, **kw) -> dict[str, Any]:
-    """:func:`sweep` of a TrainedPolicy (``load_trained_policy``) of either kind of run folder: one shared
-    actor, or one actor per subject (``per_subject``: each slot gets its subject's actor)."""
-    kw.setdefault("observation_size", policy.observation_size if hasattr(policy, "observation_size") else None)
-    return sweep(env_config, subjects, None, act_factory=policy_act_factory(policy), **kw)
 
 
 def _env_dict(env_config) -> dict[str, Any]:

@@ -45,16 +45,22 @@ def _per_subject_policy(subjects, action_size):
     )
 
 
-def test_sweep_of_a_per_subject_run_routes_slots_to_their_actors():
-    from gait_mjx.evaluation import sweep as S
+def test_sweep_of_a_per_subject_run_routes_slots_to_their_actors(tmp_path, monkeypatch, capsys):
+    """`gait-mjx sweep --run-dir` of a per-subject run (the run loader stubbed with a per-subject policy):
+    each slot gets its subject's actor (was: 'vmap got inconsistent sizes', 2 actors against 4 walkers)."""
+    import json
+
+    from gait_mjx.evaluation import evaluate as E
 
     subjects = [synthetic_reference("s0"), synthetic_reference("s1")]
     env = WalkerEnv(RO.eval_env_config(default_env_config()), subjects[:1], (1.0,))
     pol = _per_subject_policy(subjects, env.action_size)
-    res = S.sweep_policy(pol, default_env_config(), subjects, controllers=("policy", "pd"), n_steps=STEPS,
-                         observation_size=env.observation_size, log=lambda _: None)
-    keys = sorted((r["subject"], r["controller"]) for r in res["rows"])
-    assert keys == [("s0", "pd"), ("s0", "policy"), ("s1", "pd"), ("s1", "policy")]
+    pol.env_config, pol.observation_size = default_env_config(), env.observation_size
+    monkeypatch.setattr(E, "load_run", lambda run_dir: pol)
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--run-dir", str(tmp_path), "--steps", str(STEPS), "--out", str(out)]) == 0, capsys.readouterr().err
+    rows = json.loads((out / "sweep.json").read_text())["rows"]
+    assert sorted((r["subject"], r["controller"]) for r in rows) == [("s0", "pd"), ("s0", "policy"), ("s1", "pd"), ("s1", "policy")]
 
 
 @pytest.mark.parametrize("argv,text", [
@@ -88,3 +94,26 @@ def test_eval_refuses_to_overwrite_an_existing_report_folder(tmp_path, capsys):
     with pytest.raises(ValueError, match="already holds.*--overwrite"):
         check_out_dir(out, overwrite=False)
     check_out_dir(out, overwrite=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("per_subject", [False, True])
+def test_sweep_and_eval_on_both_kinds_of_run(tmp_path, capsys, per_subject):
+    """`gait-mjx train` (one short epoch, two subjects, shared or per-subject actors), then `sweep` and `eval`
+    of that run folder: both work on both kinds (a per-subject sweep was 'vmap got inconsistent sizes')."""
+    import json
+
+    run = tmp_path / "run"
+    argv = ["train", "--config", "cpu", "--subjects", "2014001", "2014007", "--run-dir", str(run), "--no-progress",
+            "--set", "ddpg.num_envs=4", "--set", "ddpg.steps_per_epoch=10", "--set", "ddpg.buffer_size=1000",
+            "--set", "ddpg.learning_starts=40", "--set", "ddpg.batch_size=16", "--set", "ddpg.actor_hidden=16",
+            "--set", "ddpg.critic_hidden=16", "--set", "run.total_env_steps=40"]
+    assert main(argv + (["--per-subject"] if per_subject else [])) == 0, capsys.readouterr().err
+    assert main(["sweep", "--run-dir", str(run), "--steps", "20", "--kp-scales", "1.0", "0.8"]) == 0, capsys.readouterr().err
+    rows = json.loads((run / "sweep" / "sweep.json").read_text())["rows"]
+    assert sorted({(r["subject"], r["controller"]) for r in rows}) == [
+        ("2014001", "pd"), ("2014001", "policy"), ("2014007", "pd"), ("2014007", "policy")]
+    assert len(rows) == 2 * 2 * 2
+    assert main(["eval", "--run-dir", str(run), "--no-heldout", "--mass-scales", "1.0", "--transient-cycles", "0",
+                 "--keep-cycles", "1", "--steps", "20", "--videos", "0", "--no-figures"]) == 0, capsys.readouterr().err
+    assert (run / "eval" / "metrics.json").is_file()
