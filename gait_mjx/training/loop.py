@@ -94,8 +94,9 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
     if quality is not None:
         import jax as _jax
 
-        q_pd = quality.evaluate(ts, residual=False)
-        pending = {**q_pd.record, "setup_s": round(setup_s, 3), "device": getattr(_jax.devices()[0], "device_kind", "cpu")}
+        q0 = quality.evaluate(ts)  # plain PD's quality (the untrained actor's is not logged); compiles the probe
+        pending = {**{k: v for k, v in q0.record.items() if k.startswith("quality_pd/")}, "quality_pd/eval_s": q0.record["quality/eval_s"],
+                   "setup_s": round(setup_s, 3), "device": getattr(_jax.devices()[0], "device_kind", "cpu")}
         t_last = time.monotonic()  # throughput excludes the evaluation
 
     def save(finished: bool, reason: str):
@@ -132,7 +133,7 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
             over_time = budget.minutes > 0 and (now - t0) >= budget.minutes * 60.0
             q = None
             if quality is not None and eval_every > 0 and epoch % eval_every == 0:
-                q = quality.evaluate(ts)
+                q = quality.evaluate(ts, pd=False)
                 t_q = time.monotonic()
                 pending = {**pending, **q.record, "quality/wall_s": round(wall_offset_s + t_q - t0, 3),
                            "setup_s": round(setup_s, 3)}

@@ -1,17 +1,26 @@
 """Quality measured inside training: the evaluation's per-cycle RMSE of the current actor, on the device.
 
     probe = make_quality_probe(cfg, subjects, trainer)       # builds the env and the jitted rollout once
-    q = probe.evaluate(ts)                                    # QualityResult: record keys, per-training lists
-    q_pd = probe.evaluate(ts, residual=False)                 # plain PD (the residual off): the reference
+    q = probe.evaluate(ts)           # QualityResult: quality/* (the actor) and quality_pd/* (plain PD) keys
 
 What it runs is what ``gait-mjx eval`` runs for the nominal mass: the env config of
 ``gait_mjx.evaluation.rollouts.eval_env_config`` (phase-0 reset, no reset noise), no exploration noise, no
 auto-reset, fallen walkers frozen (``rollouts.rollout_scan``, the same traced program), for
 ``rollout_steps`` control steps (2 transient + 10 kept cycles of the slowest subject + 2 strides).
 The actor's parameters and normaliser are arguments of one jitted program (compiled once, at the first
-call; the PD reference shares the compilation: the residual is a traced 0/1 mask). Its signals come to the
-host once per evaluation and go through ``gait_mjx.evaluation.metrics.walker_metrics``, the function
+call). Like ``gait-mjx eval`` it runs the policy slots and then the same walkers under plain PD (the action
+times a 0/1 mask) in one batch, so every evaluation also gives PD's numbers. Its signals come to the host
+once per evaluation and go through ``gait_mjx.evaluation.metrics.walker_metrics``, the function
 ``gait-mjx eval`` uses, with the same subject speed and stride time.
+
+Equal to ``gait-mjx eval`` up to float rounding, not bit for bit: the evaluation bakes the actor's
+parameters into its program as constants, this program takes them as arguments, and XLA rounds the two
+differently in the last bit, and walking with contacts amplifies it (tests/training/test_quality.py: plain
+PD, with no actor, agrees to the bit; the policy slots of a random actor within 1 % over 3.3 s). Over the
+evaluation's ~17 s such differences grow: on the CPU, scaling a barely trained
+actor's parameters by (1 + 1e-7) moved single subjects' hip RMSE by up to 0.017 rad (PD, which has no
+actor, agrees exactly). A per-cycle RMSE of one deterministic rollout is therefore only as sharp as the
+gait is stable; read single evaluations near the target with that in mind.
 
 Slots: training ``t`` evaluates the subjects of ``training_subjects[t]`` (all subjects for one shared
 training and for a sweep's members; its own subject for ``--per-subject``). ``pooled`` (per-subject runs)
@@ -111,11 +120,13 @@ class QualityProbe:
                       for t, ts in enumerate(subs) for s in ts]
         self.n_steps = int(n_steps or rollout_steps([env.subjects[s].stride_time_s for s in sorted({x for ts in subs for x in ts})],
                                                     env.dt, cycles))
-        per = [env.combination_sys(c) for c in comb]
+        comb2 = comb + comb  # policy slots, then the same walkers under plain PD (evaluate's layout)
+        per = [env.combination_sys(c) for c in comb2]
         sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
         in_axes = jax.tree.map(lambda _: 0, sys_v)
         N, T, S = len(comb), self.num_trainings, self.per_training
-        keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(0), int(c)) for c in comb])  # as run_rollouts
+        keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(0), int(c)) for c in comb2])  # as run_rollouts
+        mask = jnp.concatenate([jnp.ones((N, 1), jnp.float32), jnp.zeros((N, 1), jnp.float32)])
         act_size = int(env.action_size)
         use_norm = bool(normalize_observations)
         batched_params = self.batched
@@ -123,12 +134,13 @@ class QualityProbe:
         def program(params, stats, mask, sys_v, keys):
             def policy_actions(obs):
                 st = stats if use_norm else None
-                if batched_params:
-                    o = obs.reshape((T, S) + obs.shape[1:])
+                if batched_params:  # [2 T S, obs] -> [T, 2 S, obs]: each training acts on its slots
+                    o = jnp.swapaxes(obs.reshape((2, T, S) + obs.shape[1:]), 0, 1).reshape((T, 2 * S) + obs.shape[1:])
                     a = jax.vmap(lambda p, s_, x: actor_apply(s_, p, x), in_axes=(0, 0 if use_norm else None, 0))(params, st, o)
+                    a = jnp.swapaxes(a.reshape((T, 2, S, act_size)), 0, 1)
                 else:
                     a = actor_apply(st, params, obs)
-                return jnp.asarray(a, jnp.float32).reshape(N, act_size)
+                return jnp.asarray(a, jnp.float32).reshape(2 * N, act_size)
 
             sig = rollout_scan(env, policy_actions, sys_v, in_axes, None, None, mask, keys, self.n_steps, record_qpos=False)
             return {k: sig[k] for k in SIGNALS}
@@ -137,34 +149,43 @@ class QualityProbe:
         self.device = device or jax.devices()[0]
         self._sys_v = jax.device_put(sys_v, self.device)
         self._keys = jax.device_put(keys, self.device)
-        self._masks = {True: jax.device_put(jnp.ones((N, 1), jnp.float32), self.device),
-                       False: jax.device_put(jnp.zeros((N, 1), jnp.float32), self.device)}
+        self._mask = jax.device_put(mask, self.device)
 
-    def signals(self, actor_params, normalizer, residual: bool = True) -> dict[str, np.ndarray]:
-        """Every slot's recorded signals {name: [N, T, ...]} on the host (one transfer)."""
+    def signals(self, actor_params, normalizer) -> dict[str, np.ndarray]:
+        """Every slot's recorded signals {name: [2 N, T, ...]} on the host (one transfer): the N policy slots,
+        then the same N walkers under plain PD."""
         import jax
 
         # committed to the probe's device: an uncommitted state (init's) and a committed one (an epoch's)
         # would be two cache keys, i.e. a second compilation
         actor_params, normalizer = jax.device_put((actor_params, normalizer), self.device)
-        out = self._program(actor_params, normalizer, self._masks[bool(residual)], self._sys_v, self._keys)
+        out = self._program(actor_params, normalizer, self._mask, self._sys_v, self._keys)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
-    def metrics(self, signals: dict[str, np.ndarray]) -> list[dict]:
-        """``walker_metrics`` of every slot (what ``gait-mjx eval`` computes for the nominal mass)."""
+    def metrics(self, signals: dict[str, np.ndarray], offset: int = 0) -> list[dict]:
+        """``walker_metrics`` of every slot (what ``gait-mjx eval`` computes for the nominal mass); ``offset``
+        N: the PD slots."""
         out = []
         for i, slot in enumerate(self.slots):
             subj = self.env.subjects[slot["subject_index"]]
-            w = {k: v[i] for k, v in signals.items()}
+            w = {k: v[offset + i] for k, v in signals.items()}
             out.append(walker_metrics(w, self.env.dt, self.cycles, subject_speed_mps=subj.speed_mps,
                                       subject_stride_s=subj.stride_time_s))
         return out
 
-    def evaluate(self, ts, residual: bool = True, prefix: str | None = None) -> QualityResult:
-        """Quality of the actor in TrainingState ``ts`` (``residual=False``: plain PD; prefix ``quality_pd``)."""
+    def evaluate(self, ts, pd: bool = True) -> QualityResult:
+        """Quality of the actor in TrainingState ``ts`` (``quality/*``) and, with ``pd``, of plain PD on the
+        same walkers (``quality_pd/*``, from the same rollout)."""
         t0 = time.monotonic()
-        mets = self.metrics(self.signals(ts.actor_params, ts.normalizer, residual))
-        return self.summarize(mets, prefix or ("quality" if residual else "quality_pd"), time.monotonic() - t0)
+        sig = self.signals(ts.actor_params, ts.normalizer)
+        q = self.summarize(self.metrics(sig), "quality", 0.0)
+        if pd:
+            q_pd = self.summarize(self.metrics(sig, len(self.slots)), "quality_pd", 0.0)
+            q.record.update(q_pd.record)
+            q.per_training.update(q_pd.per_training)
+        q.record.pop("quality_pd/eval_s", None)
+        q.record["quality/eval_s"] = time.monotonic() - t0
+        return q
 
     def summarize(self, mets: list[dict], prefix: str = "quality", eval_s: float = 0.0) -> QualityResult:
         T = self.num_trainings
