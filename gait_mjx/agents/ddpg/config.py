@@ -22,6 +22,11 @@ class DDPGConfig:
     batch_size: int = 128
     grad_clip_norm: float = 1.0  # global-norm clipping of each network's gradient (<= 0: off)
     reward_scale: float = 1.0  # multiplies rewards in the TD target
+    # TD3 (Fujimoto et al. 2018) as options; the defaults are plain DDPG
+    twin_critic: bool = False  # two Q heads; the TD target takes their min (clipped double-Q), the actor uses Q1
+    policy_noise: float = 0.0  # target policy smoothing: std of N(0, s) added to mu'(s') (TD3: 0.2); 0 = off
+    noise_clip: float = 0.5  # ... that noise clipped to [-c, c] before the action is clipped to [-1, 1]
+    policy_delay: int = 1  # actor and target updates every this many critic updates (TD3: 2)
     # data
     buffer_size: int = 1_000_000  # replay capacity in transitions (the method: 1e6)
     num_envs: int = 64  # walkers stepped in parallel
@@ -42,6 +47,7 @@ class DDPGConfig:
         "batch_size": AT_LEAST_ONE, "reward_scale": POSITIVE, "buffer_size": AT_LEAST_ONE, "num_envs": AT_LEAST_ONE,
         "steps_per_epoch": AT_LEAST_ONE, "updates_per_step": NON_NEGATIVE, "learning_starts": NON_NEGATIVE,
         "return_window": AT_LEAST_ONE, "seed": NON_NEGATIVE,
+        "policy_noise": NON_NEGATIVE, "noise_clip": NON_NEGATIVE, "policy_delay": AT_LEAST_ONE,
         "noise.sigma": NON_NEGATIVE, "noise.theta": NON_NEGATIVE, "noise.dt": POSITIVE,
         "noise.sigma_decay": between(0, 1, hi_open=True), "noise.sigma_min": NON_NEGATIVE,
     }

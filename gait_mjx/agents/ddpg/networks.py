@@ -49,9 +49,10 @@ class DDPGNetworks:
     actor_init: Callable[[jax.Array], dict]
     critic_init: Callable[[jax.Array], dict]
     actor_apply: Callable[..., jax.Array]  # (norm, params, obs) -> action in [-1, 1]
-    critic_apply: Callable[..., jax.Array]  # (norm, params, obs, action) -> Q [...]
+    critic_apply: Callable[..., jax.Array]  # (norm, params, obs, action) -> Q [...] ([2, ...] if twin)
     observation_size: int
     action_size: int
+    twin: bool = False  # two critics (TD3's clipped double-Q): params stacked on a leading axis of 2
 
 
 def make_networks(
@@ -60,6 +61,7 @@ def make_networks(
     actor_hidden: Sequence[int] = (256, 128),
     critic_hidden: Sequence[int] = (256, 128),
     actor_last_layer_scale: float = 1e-2,
+    twin_critic: bool = False,
 ) -> DDPGNetworks:
     actor = MLP(tuple(actor_hidden), action_size, final_tanh=True, last_layer_scale=actor_last_layer_scale)
     critic = MLP(tuple(critic_hidden), 1)
@@ -73,13 +75,20 @@ def make_networks(
         x = jnp.concatenate([normalize(norm, obs), action], axis=-1)
         return critic.apply(params, x)[..., 0]
 
+    critic_init = lambda key: critic.init(key, jnp.concatenate([dummy_obs, dummy_act], -1))  # noqa: E731
+    if twin_critic:
+        one_init, one_apply = critic_init, critic_apply
+        critic_init = lambda key: jax.vmap(one_init)(jax.random.split(key, 2))  # noqa: E731
+        critic_apply = lambda norm, params, obs, action: jax.vmap(one_apply, in_axes=(None, 0, None, None))(norm, params, obs, action)  # noqa: E731
+
     return DDPGNetworks(
         actor_init=lambda key: actor.init(key, dummy_obs),
-        critic_init=lambda key: critic.init(key, jnp.concatenate([dummy_obs, dummy_act], -1)),
+        critic_init=critic_init,
         actor_apply=actor_apply,
         critic_apply=critic_apply,
         observation_size=observation_size,
         action_size=action_size,
+        twin=bool(twin_critic),
     )
 
 

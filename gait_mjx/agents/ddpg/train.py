@@ -153,6 +153,32 @@ def _check_config(cfg: DDPGConfig) -> None:
     need(0.0 <= cfg.discount <= 1.0, f"discount must be in [0, 1], got {cfg.discount}")
     need(cfg.return_window >= 1, f"return_window must be >= 1, got {cfg.return_window}")
     need(cfg.noise.kind in ("ou", "gaussian", "none"), f"noise.kind must be 'ou', 'gaussian' or 'none', got {cfg.noise.kind!r}")
+    need(cfg.policy_noise >= 0.0, f"policy_noise must be >= 0, got {cfg.policy_noise}")
+    need(cfg.noise_clip >= 0.0, f"noise_clip must be >= 0, got {cfg.noise_clip}")
+    need(cfg.policy_delay >= 1, f"policy_delay must be >= 1, got {cfg.policy_delay}")
+
+
+# Scalar hyper-parameters that may be traced per training (a sweep, ``hparams=``): they change no shape.
+SWEEPABLE = ("actor_lr", "critic_lr", "discount", "tau", "reward_scale", "policy_noise", "noise_clip", "noise.sigma")
+
+
+def config_value(cfg: DDPGConfig, name: str) -> float:
+    """The value of a SWEEPABLE name (dotted for nested) in ``cfg``."""
+    obj = cfg
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
+def gradient_step(loss_fn: Callable, optimizer: optax.GradientTransformation, params, opt_state, *args,
+                  lr=None) -> tuple[Any, Any, dict, jax.Array]:
+    """One optimiser step on ``loss_fn(params, *args) -> (loss, info)``: (params, opt_state, info, grad norm).
+    ``lr``: a traced learning rate multiplying the updates (the optimiser then has a unit rate)."""
+    (_, info), grad = jax.value_and_grad(loss_fn, has_aux=True)(params, *args)
+    upd, opt_state = optimizer.update(grad, opt_state, params)
+    if lr is not None:
+        upd = jax.tree.map(lambda u: u * lr, upd)
+    return optax.apply_updates(params, upd), opt_state, info, optax.global_norm(grad)
 
 
 class DDPGTrainer:
@@ -160,11 +186,18 @@ class DDPGTrainer:
 
     def __init__(self, env, cfg: DDPGConfig, episode_length: int,
                  randomization_fns: Sequence[Callable | None] | Callable | None = None, action_repeat: int = 1,
-                 track_fn: Callable[[Any], jax.Array] | None = None):
+                 track_fn: Callable[[Any], jax.Array] | None = None, hparams: dict[str, Sequence[float]] | None = None):
         """``randomization_fns``: None or one brax randomization_fn (one training), or a list of them: one
         independent training per entry, vmapped (each fn gives that training's (sys_v, in_axes); the
-        in_axes and tree structure must agree)."""
+        in_axes and tree structure must agree).
+
+        ``hparams``: {SWEEPABLE name: one value per training}: those hyper-parameters become traced
+        per-training values (a sweep in one program); the others stay the config's constants."""
         _check_config(cfg)
+        hparams = dict(hparams or {})
+        for k in hparams:
+            if k not in SWEEPABLE:
+                raise ValueError(f"hparams: {k!r} cannot be traced per training; sweepable: {', '.join(SWEEPABLE)}")
         if randomization_fns is None or callable(randomization_fns):
             fns = [randomization_fns]
             self.batched = False
@@ -173,6 +206,17 @@ class DDPGTrainer:
             if not fns:
                 raise ValueError("randomization_fns: an empty list (one entry per training)")
             self.batched = len(fns) > 1
+        if hparams:
+            n = {len(v) for v in hparams.values()}
+            if len(n) != 1 or (len(fns) > 1 and n != {len(fns)}):
+                raise ValueError(f"hparams: one value per training for every key, got lengths {sorted(n)} for {len(fns)} training(s)")
+            if len(fns) == 1:
+                fns = fns * n.pop()
+            self.batched = len(fns) > 1
+        self.swept = tuple(sorted(hparams))
+        self.hparams = {k: jnp.asarray(v, jnp.float32) for k, v in hparams.items()}
+        if not self.batched:  # one training: scalars
+            self.hparams = {k: v[0] for k, v in self.hparams.items()}
         self.cfg = cfg
         self.num_trainings = len(fns)
         self.track_fn = track_fn  # batched env State -> [num_envs] tracking error per step (shown, not learned)
@@ -199,10 +243,13 @@ class DDPGTrainer:
         self.observation_size = int(obs_size)
         self.action_size = int(env.action_size)
         self.networks: DDPGNetworks = make_networks(
-            self.observation_size, self.action_size, cfg.actor_hidden, cfg.critic_hidden, cfg.actor_last_layer_scale
+            self.observation_size, self.action_size, cfg.actor_hidden, cfg.critic_hidden, cfg.actor_last_layer_scale,
+            twin_critic=cfg.twin_critic,
         )
-        self.actor_opt = _optimizer(cfg.actor_lr, cfg.grad_clip_norm)
-        self.critic_opt = _optimizer(cfg.critic_lr, cfg.grad_clip_norm)
+        # a traced learning rate multiplies the updates of a unit-rate Adam (the same optimiser state)
+        self.actor_opt = _optimizer(1.0 if "actor_lr" in self.swept else cfg.actor_lr, cfg.grad_clip_norm)
+        self.critic_opt = _optimizer(1.0 if "critic_lr" in self.swept else cfg.critic_lr, cfg.grad_clip_norm)
+        self.hparams = jax.device_put(self.hparams, jax.devices()[0])
         self.ring = cfg.episode_window + cfg.num_envs  # the newest episode_window survive one step
         init_fn, epoch_fn = self._init_one, self._epoch_one
         if self.batched:
@@ -212,7 +259,14 @@ class DDPGTrainer:
 
     # --- public -------------------------------------------------------------------------------------------
 
-    def init(self, seed: int | None = None) -> TrainingState:
+    def init(self, seed: int | None = None, seeds: Sequence[int] | None = None) -> TrainingState:
+        """``seeds``: one seed per training (training t starts as a single run with seed seeds[t] would);
+        else the trainings' keys are split from ``seed`` (default cfg.seed)."""
+        if seeds is not None:
+            if len(seeds) != self.num_trainings:
+                raise ValueError(f"init: {len(seeds)} seeds for {self.num_trainings} trainings")
+            keys = [jax.random.PRNGKey(int(s)) for s in seeds]
+            return self._init(jnp.stack(keys) if self.batched else keys[0], self.sys_v)
         key = jax.random.PRNGKey(self.cfg.seed if seed is None else seed)
         if self.batched:
             key = jax.random.split(key, self.num_trainings)
@@ -223,7 +277,7 @@ class DDPGTrainer:
         return jax.device_put(ts, self.device)
 
     def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
-        return self._epoch(self.place(ts), self.sys_v)
+        return self._epoch(self.place(ts), self.sys_v, self.hparams)
 
     def abstract_state(self) -> TrainingState:
         """Shapes and dtypes of the TrainingState (for restoring a checkpoint without building one)."""
@@ -282,9 +336,14 @@ class DDPGTrainer:
     def _norm(self, ts):
         return ts.normalizer if self.cfg.normalize_observations else None
 
-    def _sigma(self, ts):
+    def _h(self, name: str, hp: dict):
+        """A hyper-parameter: the training's traced value if swept, else the config's constant."""
+        return hp[name] if name in self.swept else config_value(self.cfg, name)
+
+    def _sigma(self, ts, hp=None):
         n = self.cfg.noise
-        s = n.sigma * (1.0 - n.sigma_decay) ** ts.epoch.astype(jnp.float32)
+        sigma = self._h("noise.sigma", hp or {})
+        s = sigma * (1.0 - n.sigma_decay) ** ts.epoch.astype(jnp.float32)
         return jnp.maximum(s, n.sigma_min)
 
     # The fields of the TrainingState that gradient updates change. The update loop (and the cond that
@@ -293,37 +352,58 @@ class DDPGTrainer:
     _LEARNER_FIELDS = ("actor_params", "critic_params", "target_actor_params", "target_critic_params",
                        "actor_opt_state", "critic_opt_state", "updates")
 
-    def _update(self, learner: dict, key, buffer, norm) -> tuple[dict, dict]:
+    def _update(self, learner: dict, key, buffer, norm, hp: dict) -> tuple[dict, dict]:
+        """One critic update, then (every ``policy_delay`` critic updates) the actor and the Polyak targets."""
         cfg, nets = self.cfg, self.networks
+        smooth = cfg.policy_noise > 0 or "policy_noise" in self.swept
+        if smooth:
+            key, k_smooth = jax.random.split(key)
+            td3 = dict(key=k_smooth, policy_noise=self._h("policy_noise", hp), noise_clip=self._h("noise_clip", hp))
+        else:
+            td3 = {}
         batch = replay.sample(buffer, key, cfg.batch_size)
-        (_, cinfo), cgrad = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-            learner["critic_params"], nets, norm, learner["target_actor_params"], learner["target_critic_params"],
-            batch, cfg.discount, cfg.reward_scale,
-        )
-        cupd, copt = self.critic_opt.update(cgrad, learner["critic_opt_state"], learner["critic_params"])
-        critic_params = optax.apply_updates(learner["critic_params"], cupd)
-        (_, ainfo), agrad = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            learner["actor_params"], nets, norm, critic_params, batch
-        )
-        aupd, aopt = self.actor_opt.update(agrad, learner["actor_opt_state"], learner["actor_params"])
-        actor_params = optax.apply_updates(learner["actor_params"], aupd)
+        tau = self._h("tau", hp)
+        critic_loss = functools.partial(losses.critic_loss, discount=self._h("discount", hp),
+                                        reward_scale=self._h("reward_scale", hp), **td3)
+        critic_params, copt, cinfo, cnorm = gradient_step(
+            critic_loss, self.critic_opt, learner["critic_params"], learner["critic_opt_state"], nets, norm,
+            learner["target_actor_params"], learner["target_critic_params"], batch, lr=hp.get("critic_lr"))
+
+        def actor_and_targets(_):
+            actor_params, aopt, ainfo, anorm = gradient_step(
+                losses.actor_loss, self.actor_opt, learner["actor_params"], learner["actor_opt_state"], nets, norm,
+                critic_params, batch, lr=hp.get("actor_lr"))
+            return (actor_params, aopt, losses.polyak(learner["target_actor_params"], actor_params, tau),
+                    losses.polyak(learner["target_critic_params"], critic_params, tau), ainfo, anorm)
+
+        if cfg.policy_delay == 1:
+            actor_params, aopt, t_actor, t_critic, ainfo, anorm = actor_and_targets(None)
+        else:  # TD3's delayed actor: the traced update counter decides, no Python counter
+            def keep(_):
+                z = jnp.zeros((), jnp.float32)
+                return (learner["actor_params"], learner["actor_opt_state"], learner["target_actor_params"],
+                        learner["target_critic_params"], {"actor_loss": z, "action_abs_mean": z}, z)
+
+            actor_params, aopt, t_actor, t_critic, ainfo, anorm = jax.lax.cond(
+                learner["updates"] % cfg.policy_delay == 0, actor_and_targets, keep, None)
         learner = dict(
             actor_params=actor_params,
             critic_params=critic_params,
             actor_opt_state=aopt,
             critic_opt_state=copt,
-            target_actor_params=losses.polyak(learner["target_actor_params"], actor_params, cfg.tau),
-            target_critic_params=losses.polyak(learner["target_critic_params"], critic_params, cfg.tau),
+            target_actor_params=t_actor,
+            target_critic_params=t_critic,
             updates=learner["updates"] + 1,
         )
-        info = {**cinfo, **ainfo, "critic_grad_norm": optax.global_norm(cgrad), "actor_grad_norm": optax.global_norm(agrad)}
+        info = {**cinfo, **ainfo, "critic_grad_norm": cnorm, "actor_grad_norm": anorm}
         return learner, info
 
     _UPDATE_KEYS = ("critic_loss", "q_mean", "target_mean", "actor_loss", "action_abs_mean", "critic_grad_norm", "actor_grad_norm")
 
-    def _updates(self, ts: TrainingState, key) -> tuple[TrainingState, dict]:
+    def _updates(self, ts: TrainingState, key, hp: dict | None = None) -> tuple[TrainingState, dict]:
         """``updates_per_step`` gradient updates once the buffer holds ``learning_starts`` transitions."""
         cfg = self.cfg
+        hp = {} if hp is None else hp
         zeros = {k: jnp.zeros((), jnp.float32) for k in self._UPDATE_KEYS}
         if cfg.updates_per_step == 0:
             return ts, {**zeros, "updated": jnp.zeros((), jnp.float32)}
@@ -331,7 +411,7 @@ class DDPGTrainer:
         learner = {f: getattr(ts, f) for f in self._LEARNER_FIELDS}
 
         def run(learner):
-            step = lambda lr, k: self._update(lr, k, buffer, norm)  # noqa: E731
+            step = lambda lr, k: self._update(lr, k, buffer, norm, hp)  # noqa: E731
             learner, infos = jax.lax.scan(step, learner, jax.random.split(key, cfg.updates_per_step))
             return learner, {**jax.tree.map(jnp.mean, infos), "updated": jnp.ones((), jnp.float32)}
 
@@ -342,13 +422,13 @@ class DDPGTrainer:
         learner, info = jax.lax.cond(ready, run, skip, learner)
         return ts.replace(**learner), info
 
-    def _agent_step(self, ts: TrainingState, sys_v) -> tuple[TrainingState, dict]:
+    def _agent_step(self, ts: TrainingState, sys_v, hp: dict) -> tuple[TrainingState, dict]:
         cfg = self.cfg
         key, k_noise, k_reset, k_upd = jax.random.split(ts.key, 4)
         env_state = self.benv.auto_reset(sys_v, ts.env_state, k_reset)  # walkers done last step start anew
         obs = env_state.obs
         a = self.networks.actor_apply(self._norm(ts), ts.actor_params, obs)
-        noise_state, eps = noise.sample(cfg.noise, ts.noise, k_noise, self._sigma(ts))
+        noise_state, eps = noise.sample(cfg.noise, ts.noise, k_noise, self._sigma(ts, hp))
         action = jnp.clip(a + eps, -1.0, 1.0)
         ns = self.benv.step(sys_v, env_state, action)
         done = ns.done
@@ -369,11 +449,11 @@ class DDPGTrainer:
             key=key,
             step=ts.step + 1,
         )
-        ts, upd = self._updates(ts, k_upd)
+        ts, upd = self._updates(ts, k_upd, hp)
         return ts, {**step_metrics, **upd}
 
-    def _epoch_one(self, ts: TrainingState, sys_v) -> tuple[TrainingState, dict]:
-        ts, m = jax.lax.scan(lambda c, _: self._agent_step(c, sys_v), ts, None, length=self.cfg.steps_per_epoch)
+    def _epoch_one(self, ts: TrainingState, sys_v, hp: dict) -> tuple[TrainingState, dict]:
+        ts, m = jax.lax.scan(lambda c, _: self._agent_step(c, sys_v, hp), ts, None, length=self.cfg.steps_per_epoch)
         updated = m.pop("updated")
         n_upd = jnp.sum(updated)
         out = {}
@@ -383,7 +463,7 @@ class DDPGTrainer:
             else:
                 out[k] = jnp.mean(v)
         out.update(last_episodes_mean(ts.episodes, self.cfg.episode_window))
-        out["noise_sigma"] = self._sigma(ts)
+        out["noise_sigma"] = self._sigma(ts, hp)
         out["buffer_size"] = ts.buffer.size
         ts = ts.replace(epoch=ts.epoch + 1)
         return ts, out
