@@ -35,6 +35,10 @@ def register(subparsers) -> None:
     g.add_argument("--resume", action="store_true", help="continue the run in --run-dir (error if there is none)")
     g.add_argument("--resume-if-exists", action="store_true", help="continue the run in --run-dir if there is one, else start it")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still go to metrics.jsonl)")
+    p.add_argument("--sweep", metavar="KEY=V1,V2,...", action="append", default=[],
+                   help="train every combination of values (repeatable); scalar keys (learning rates, tau, discount, "
+                   "noise) are vmapped in one program, shape-changing keys run as separate programs (gait_mjx/training/sweep.py)")
+    p.add_argument("--seeds", type=int, metavar="N", help="with --sweep (or alone): N seeds ddpg.seed+0..N-1 per combination, vmapped")
     p.set_defaults(func=main)
 
 
@@ -89,6 +93,10 @@ def main(args: argparse.Namespace) -> int:
         overrides.append("run.per_subject=true")
     if args.minutes is not None and args.minutes < 0:
         raise ConfigError(f"--minutes must be >= 0, got {args.minutes}")
+    if getattr(args, "sweep", None) or getattr(args, "seeds", None) is not None:
+        from gait_mjx.training.sweep import run_sweep
+
+        return run_sweep(args, overrides, t_launch)
 
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else None
     if run_dir is None:

@@ -56,7 +56,10 @@ def per_subject_randomization_fns(env, num_envs: int) -> list[Callable]:
     return fns
 
 
-def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=None) -> DDPGTrainer:
+def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=None, hparams: dict | None = None,
+                 num_trainings: int = 1) -> DDPGTrainer:
+    """The walker's DDPGTrainer. ``num_trainings`` > 1: that many independent trainings of all subjects in one
+    program (a sweep's members; ``hparams`` = {SWEEPABLE name: one value per training})."""
     from gait_mjx.training.quality import check_quality_config
 
     check_quality_config(cfg.run)
@@ -66,8 +69,10 @@ def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=Non
         fns = per_subject_randomization_fns(env, n)
     else:
         fns = env.randomization_fn(n)
+        if num_trainings > 1:
+            fns = [fns] * int(num_trainings)
     episode_length = int(round(cfg.run.episode_seconds / env.dt))
-    return DDPGTrainer(env, cfg.ddpg, episode_length, randomization_fns=fns, track_fn=tracking_fn(env))
+    return DDPGTrainer(env, cfg.ddpg, episode_length, randomization_fns=fns, track_fn=tracking_fn(env), hparams=hparams)
 
 
 @dataclasses.dataclass

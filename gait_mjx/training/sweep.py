@@ -1,0 +1,348 @@
+"""Vmapped hyper-parameter sweeps: ``gait-mjx train --sweep KEY=V1,V2,... [--sweep ...] [--seeds N]``.
+
+    plan = plan_sweep(cfg, ["ddpg.critic_lr=1e-3,3e-3", "ddpg.batch_size=256,512"], seeds=2)
+    # 2 programs (batch_size changes shapes: run one after the other), each 2 x 2 vmapped trainings
+
+Keys of ``SWEEPABLE`` (scalars that change no shape: learning rates, tau, discount, reward scale, the
+exploration and target-smoothing noise) become traced per-training values of one program: every
+combination of their values x seeds is a training on a leading axis, as ``--per-subject`` lays subjects
+out (``DDPGTrainer(hparams=...)``). Any other key (network sizes, walker counts, batch size, env keys)
+makes separate programs, run one after the other in one command. Seeds are ``ddpg.seed + 0..N-1``: member
+``(values, seed s)`` starts as a single run with ``--set ddpg.seed=s`` and those values would.
+
+Each program is a run folder ``RUN_DIR/program_<i>/`` (config.json, reference.json, metrics.jsonl with
+``per_training`` lists, TensorBoard, checkpoints) trained by the usual loop with the in-training quality
+check (``run.eval_every_epochs``; each member is evaluated on all subjects). The sweep writes
+``RUN_DIR/sweep.json`` and ``sweep.md`` (one row per member: its values, seed, quality reached, time to
+the quality target, final return) and ``sweep_quality.png`` (hip and knee RMSE of every member against
+wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
+and that each program's training state fits the device's memory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import pathlib
+import time
+from typing import Any, Sequence
+
+from gait_mjx.config import ConfigError, apply_overrides, to_dict
+
+TRACED_KEYS = {f"ddpg.{k}": k for k in ("actor_lr", "critic_lr", "discount", "tau", "reward_scale", "policy_noise",
+                                          "noise_clip", "noise.sigma")}
+MEMORY_HEADROOM = 1.5  # a program's state must fit this many times into the device's memory (temporaries)
+
+
+class SweepError(ConfigError):
+    """A sweep that cannot run as asked; the message names the --sweep item or key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    index: int  # within its program (the training axis)
+    values: dict[str, Any]  # every swept key -> this member's value
+    seed: int
+
+
+@dataclasses.dataclass(frozen=True)
+class Program:
+    index: int
+    overrides: tuple[str, ...]  # the shape-changing keys' values for this program
+    config: Any  # TrainConfig of this program (the traced keys at their base values)
+    hparams: dict[str, list[float]]  # trainer name -> one value per member
+    members: tuple[Member, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepPlan:
+    keys: tuple[str, ...]
+    programs: tuple[Program, ...]
+    seeds: tuple[int, ...]
+
+
+def parse_sweep_item(item: str) -> tuple[str, list[str]]:
+    if "=" not in item:
+        raise SweepError(f"--sweep {item!r}: expected KEY=V1,V2,... (e.g. ddpg.critic_lr=1e-3,3e-3)")
+    key, text = item.split("=", 1)
+    key = key.strip()
+    values = [v.strip() for v in text.split(",")]
+    if not key:
+        raise SweepError(f"--sweep {item!r}: no key before '='")
+    if not text.strip() or any(v == "" for v in values):
+        raise SweepError(f"--sweep {key}: an empty value in {text!r}; give V1,V2,... (at least one value)")
+    return key, values
+
+
+def plan_sweep(cfg, items: Sequence[str], seeds: int | None = None) -> SweepPlan:
+    """Check every --sweep item against ``cfg`` (each value parsed as that key's type) and lay out programs
+    and members. Raises SweepError / ConfigError (one line, naming the key) on bad input."""
+    from gait_mjx.training.quality import check_quality_config
+
+    n_seeds = 1 if seeds is None else int(seeds)
+    if n_seeds < 1:
+        raise SweepError(f"--seeds must be >= 1, got {seeds}")
+    parsed: dict[str, list[Any]] = {}
+    texts: dict[str, list[str]] = {}
+    for item in items:
+        key, values = parse_sweep_item(item)
+        if key in parsed:
+            raise SweepError(f"--sweep {key}: given twice; list all its values in one --sweep {key}=V1,V2,...")
+        if key == "ddpg.seed":
+            raise SweepError("--sweep ddpg.seed: use --seeds N (seeds ddpg.seed + 0..N-1 in one program)")
+        if key in ("run.per_subject", "run.subjects"):
+            raise SweepError(f"--sweep {key}: sweeps train every member on the run's subjects; sweep --per-subject runs apart")
+        vals = []
+        for v in values:
+            c = apply_overrides(cfg, [f"{key}={v}"])  # ConfigError naming the key for an unknown key or a bad value
+            vals.append(_get(c, key))
+        parsed[key], texts[key] = vals, values
+    if cfg.run.per_subject:
+        raise SweepError("--sweep with --per-subject: not supported (each member is one shared training of all subjects)")
+    traced = [k for k in parsed if k in TRACED_KEYS]
+    shaped = [k for k in parsed if k not in TRACED_KEYS]
+    seed_list = tuple(int(cfg.ddpg.seed) + i for i in range(n_seeds))
+    programs = []
+    for pi, combo in enumerate(itertools.product(*[range(len(parsed[k])) for k in shaped])):
+        overrides = tuple(f"{k}={texts[k][i]}" for k, i in zip(shaped, combo))
+        pcfg = apply_overrides(cfg, list(overrides)).validate()
+        check_quality_config(pcfg.run)
+        members, hp = [], {TRACED_KEYS[k]: [] for k in traced}
+        for tcombo in itertools.product(*[range(len(parsed[k])) for k in traced]):
+            for s in seed_list:
+                vals = {k: parsed[k][i] for k, i in zip(shaped, combo)}
+                vals.update({k: parsed[k][i] for k, i in zip(traced, tcombo)})
+                for k, i in zip(traced, tcombo):
+                    hp[TRACED_KEYS[k]].append(float(parsed[k][i]))
+                    apply_overrides(pcfg, [f"{k}={texts[k][i]}"]).validate()  # each member's config is valid
+                members.append(Member(len(members), vals, s))
+        programs.append(Program(pi, overrides, pcfg, hp, tuple(members)))
+    return SweepPlan(tuple(parsed), tuple(programs), seed_list)
+
+
+def _get(cfg, key: str):
+    obj = cfg
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def device_memory_bytes() -> int | None:
+    """The first device's memory limit (GPU: XLA's bytes_limit; CPU: physical memory), or None if unknown."""
+    import jax
+
+    dev = jax.devices()[0]
+    try:
+        stats = dev.memory_stats() or {}
+        if stats.get("bytes_limit"):
+            return int(stats["bytes_limit"])
+    except Exception:  # CPU devices have no memory_stats
+        pass
+    try:
+        import os
+
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def state_bytes(trainer) -> int:
+    import jax
+    import numpy as np
+
+    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(trainer.abstract_state())))
+
+
+def check_fits(trainers: Sequence, limit: int | None) -> list[int]:
+    """Each program's TrainingState bytes; SweepError if one does not fit ``limit`` / MEMORY_HEADROOM."""
+    sizes = [state_bytes(t) for t in trainers]
+    if limit is not None:
+        for i, (t, b) in enumerate(zip(trainers, sizes)):
+            if b * MEMORY_HEADROOM > limit:
+                raise SweepError(
+                    f"--sweep: program {i} ({t.num_trainings} trainings) needs {b / 2**30:.2f} GiB of training state "
+                    f"(x{MEMORY_HEADROOM} headroom) but the device has {limit / 2**30:.2f} GiB; sweep fewer values or "
+                    f"seeds per program, or a smaller ddpg.buffer_size")
+    return sizes
+
+
+# --------------------------------------------------------------------------------------------------
+# results
+
+
+def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0.028, 0.035)) -> list[dict]:
+    """One row per member from each program's metrics.jsonl: values, seed, final and best quality, time to
+    the quality target (``quality/wall_s + setup_s`` of the first evaluation that reached it) and the curve."""
+    rows = []
+    for prog, d in zip(plan.programs, program_dirs):
+        recs = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines() if x.strip()] if (d / "metrics.jsonl").is_file() else []
+        T = len(prog.members)
+        for m in prog.members:
+            curve = []
+            for r in recs:
+                if "quality/hip_rmse_rad" not in r:
+                    continue
+                per = r.get("per_training") or {}
+
+                def val(k):
+                    v = per[k][m.index] if (T > 1 and k in per) else r.get(k)
+                    return math.nan if v is None else float(v)
+
+                curve.append({"time_s": float(r.get("quality/wall_s", r.get("wall_s", math.nan))) + float(r.get("setup_s", 0.0)),
+                              "env_steps": r.get("env_steps"), "hip_rmse_rad": val("quality/hip_rmse_rad"),
+                              "knee_rmse_rad": val("quality/knee_rmse_rad"), "falls": val("quality/falls")})
+            last = recs[-1] if recs else {}
+            per = last.get("per_training") or {}
+            ret = per["episode_return"][m.index] if (T > 1 and "episode_return" in per) else last.get("episode_return")
+            hit = next((c for c in curve if c["falls"] == 0 and c["hip_rmse_rad"] <= target[0] and c["knee_rmse_rad"] <= target[1]), None)
+            ok = [c for c in curve if c["falls"] == 0 and math.isfinite(c["hip_rmse_rad"] + c["knee_rmse_rad"])]
+            best = min(ok, key=lambda c: c["hip_rmse_rad"] + c["knee_rmse_rad"]) if ok else None
+            rows.append({"program": prog.index, "member": m.index, "values": m.values, "seed": m.seed,
+                         "time_to_quality_s": None if hit is None else hit["time_s"],
+                         "final": curve[-1] if curve else None, "best": best,
+                         "final_episode_return": ret, "env_steps": last.get("env_steps"), "curve": curve})
+    return rows
+
+
+def _fmt(v, nd=4):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
+
+
+def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra: dict) -> tuple[pathlib.Path, pathlib.Path]:
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    js = run_dir / "sweep.json"
+    js.write_text(json.dumps(clean({"keys": list(plan.keys), "seeds": list(plan.seeds), **extra, "members": rows}), indent=2))
+    lines = ["# Sweep", "", f"keys: {', '.join(plan.keys) or '(seeds only)'}; seeds {list(plan.seeds)}; "
+             f"target hip <= 0.028, knee <= 0.035 rad, no fall", "",
+             "| program | member | " + " | ".join(plan.keys) + " | seed | hip RMSE (final) | knee RMSE (final) | falls | "
+             "best hip / knee | time to quality (s) | return |",
+             "|---" * (len(plan.keys) + 9) + "|"]
+    for r in rows:
+        f, b = r["final"] or {}, r["best"] or {}
+        lines.append(f"| {r['program']} | {r['member']} | " + " | ".join(str(r["values"][k]) for k in plan.keys)
+                     + f" | {r['seed']} | {_fmt(f.get('hip_rmse_rad'))} | {_fmt(f.get('knee_rmse_rad'))} | {_fmt(f.get('falls'), 0)} | "
+                     f"{_fmt(b.get('hip_rmse_rad'))} / {_fmt(b.get('knee_rmse_rad'))} | {_fmt(r['time_to_quality_s'], 1)} | "
+                     f"{_fmt(r['final_episode_return'], 1)} |")
+    md = run_dir / "sweep.md"
+    md.write_text("\n".join(lines) + "\n")
+    return md, js
+
+
+def plot_quality(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict]) -> pathlib.Path | None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    for r in rows:
+        if not r["curve"]:
+            continue
+        label = ", ".join(f"{k.split('.')[-1]}={r['values'][k]}" for k in plan.keys) + f", seed {r['seed']}"
+        t = [c["time_s"] for c in r["curve"]]
+        for ax, j in zip(axes, ("hip", "knee")):
+            ax.plot(t, [c[f"{j}_rmse_rad"] for c in r["curve"]], marker=".", lw=1.2, label=label)
+    for ax, j, lim in zip(axes, ("hip", "knee"), (0.028, 0.035)):
+        ax.axhline(lim, color="k", ls="--", lw=0.8)
+        ax.set_xlabel("wall time since launch (s)")
+        ax.set_ylabel(f"{j} per-cycle RMSE (rad)")
+        ax.set_title(f"{j}: quality against wall time (dashed: the method's)")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    path = run_dir / "sweep_quality.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# --------------------------------------------------------------------------------------------------
+# the command
+
+
+def run_sweep(args, overrides: list[str], t_launch: float) -> int:
+    """``gait-mjx train --sweep ...``: plan and check everything, then train each program in turn."""
+    import jax
+
+    from gait_mjx.config import save_config
+    from gait_mjx.data.reference import default_reference_path, load_references, save_references
+    from gait_mjx.training.checkpoint import Checkpointer
+    from gait_mjx.training.config import build_config, config_fingerprint, default_config_name
+    from gait_mjx.training.logging import RunLogger
+    from gait_mjx.training.loop import Budget, train_loop
+    from gait_mjx.training.quality import make_quality_probe
+    from gait_mjx.training.run import make_trainer
+
+    if args.resume or args.resume_if_exists:
+        raise SweepError("--sweep / --seeds start new runs; --resume is not supported for sweeps")
+    if args.per_subject:
+        raise SweepError("--sweep with --per-subject: not supported (each member is one shared training of all subjects)")
+    name = args.config or default_config_name()
+    run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise SweepError(f"--run-dir {run_dir} exists and is not an empty folder; choose another (nothing was overwritten)")
+    cfg = build_config(args.config, overrides)
+    plan = plan_sweep(cfg, list(args.sweep or []), args.seeds)
+    ref_path = pathlib.Path(args.reference) if args.reference else default_reference_path()
+    subjects = load_references(ref_path, list(cfg.run.subjects) or None)
+    trainers = [make_trainer(p.config, subjects, hparams=p.hparams or None, num_trainings=len(p.members)) for p in plan.programs]
+    sizes = check_fits(trainers, device_memory_bytes())
+    n = sum(len(p.members) for p in plan.programs)
+    print(f"gait-mjx train --sweep: {len(plan.programs)} program(s), {n} training(s) "
+          f"({', '.join(str(len(p.members)) for p in plan.programs)} per program), keys {list(plan.keys) or '(seeds only)'}, "
+          f"seeds {list(plan.seeds)}, backend {jax.default_backend()}, run {run_dir}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dirs = []
+    walls = []
+    for prog, trainer, size in zip(plan.programs, trainers, sizes):
+        t_prog = time.monotonic()
+        d = run_dir / f"program_{prog.index}"
+        d.mkdir(parents=True, exist_ok=False)
+        dirs.append(d)
+        save_config(prog.config, d / "config.json")
+        save_references(d / "reference.json", subjects, source=str(ref_path))
+        (d / "members.json").write_text(json.dumps([{"member": m.index, "values": m.values, "seed": m.seed} for m in prog.members], indent=2, default=str))
+        pcfg = prog.config
+        budget = Budget(total_env_steps=pcfg.run.total_env_steps, max_episodes=pcfg.run.max_episodes, stop_return=pcfg.run.stop_return,
+                        window=pcfg.ddpg.episode_window, minutes=pcfg.run.minutes if args.minutes is None else args.minutes)
+        print(f"program {prog.index}: {', '.join(prog.overrides) or 'base config'}; {len(prog.members)} vmapped trainings, "
+              f"state {size / 2**20:.0f} MiB")
+        ts = trainer.init(seeds=[m.seed for m in prog.members])
+        probe = make_quality_probe(pcfg, subjects, trainer) if pcfg.run.eval_every_epochs > 0 else None
+        ck = Checkpointer(d, pcfg.run.keep_checkpoints, pcfg.run.checkpoint_buffer)
+        logger = RunLogger(d, budget.total_env_steps, trainer.env_steps(ts), progress=not args.no_progress)
+        meta = {"fingerprint": config_fingerprint(pcfg), "config_name": pcfg.name, "observation_size": trainer.observation_size,
+                "action_size": trainer.action_size, "num_trainings": trainer.num_trainings, "sweep_members": len(prog.members),
+                "subjects": [s.subject_id for s in subjects]}
+        setup = (time.monotonic() - t_launch) if prog.index == 0 else (time.monotonic() - t_prog)
+        try:
+            res = train_loop(trainer, ts, ck, logger, budget, start_epoch=0, log_every=pcfg.run.log_every_epochs,
+                             checkpoint_every=pcfg.run.checkpoint_every_epochs, meta=meta, quality=probe,
+                             eval_every=pcfg.run.eval_every_epochs, setup_s=setup)
+        finally:
+            logger.close()
+            ck.close()
+        walls.append(res.wall_s)
+        print(f"program {prog.index}: {'finished' if res.finished else 'stopped'}: {res.reason} (epoch {res.epoch}, {res.env_steps} env steps per training)")
+    rows = member_rows(plan, dirs)
+    extra = {"config_name": cfg.name, "device": getattr(jax.devices()[0], "device_kind", "cpu"),
+             "programs": [{"index": p.index, "overrides": list(p.overrides), "members": len(p.members), "state_bytes": s,
+                           "wall_s": w, "dir": str(d)} for p, s, w, d in zip(plan.programs, sizes, walls, dirs)],
+             "base_config": to_dict(cfg)}
+    md, js = write_tables(run_dir, plan, rows, extra)
+    fig = plot_quality(run_dir, plan, rows)
+    print(f"sweep: wrote {md}, {js}" + (f", {fig}" if fig else ""))
+    return 0
