@@ -61,7 +61,7 @@ CFG = DDPGConfig(num_envs=4, steps_per_epoch=1, batch_size=16, buffer_size=300, 
                  actor_hidden=(8,), critic_hidden=(8,), return_window=8)
 
 
-@pytest.mark.parametrize("delay", [1, 3])
+@pytest.mark.parametrize("delay", [3])  # delay 1 (DDPG) is every other test's path
 def test_policy_delay_updates_actor_and_targets_every_d_critic_updates(delay):
     cfg = dataclasses.replace(CFG, policy_delay=delay, twin_critic=True, policy_noise=0.2)
     t = DDPGTrainer(PointMassEnv(), cfg, episode_length=50)
@@ -86,6 +86,7 @@ def test_td3_options_refuse_bad_values():
             DDPGTrainer(PointMassEnv(), dataclasses.replace(CFG, **over), episode_length=50)
 
 
+@pytest.mark.slow
 def test_td3_learns_on_point_mass():
     """The same learning check as DDPG's (tests/agents/test_train.py), with all three TD3 options on."""
     from tests.agents.test_train import _eval_return

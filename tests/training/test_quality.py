@@ -132,3 +132,30 @@ def test_bad_quality_settings_are_one_line_errors():
                       (["run.eval_every_epochs=5", "run.stop_knee_rmse_rad=-1"], "run.stop_knee_rmse_rad")):
         with pytest.raises(ConfigError, match=key):
             check_quality_config(apply_overrides(cfg, over).run)
+
+
+@pytest.mark.slow  # a third compiled rollout (~60 s on the CPU)
+def test_per_subject_probe_evaluates_each_training_on_its_own_subject(setup):
+    import jax.numpy as jnp
+
+    cfg, subjects, nets, params, stats, probe, ts = setup
+    last = sorted(params["params"])[-1]
+    flip = {"params": {**params["params"], last: jax.tree.map(lambda x: -x, params["params"][last])}}  # the opposite residual
+    both = jax.tree.map(lambda a, b: jnp.stack([a, b]), params, flip)
+    TS = type(ts)
+    ps = QualityProbe(probe.env, nets.actor_apply, 2, [[0], [1]], True, n_steps=STEPS, cycles=CYCLES, pooled=True)
+    q = ps.evaluate(type("TS2", (), {"actor_params": both, "normalizer": jax.tree.map(lambda x: jnp.stack([x, x]), stats)})())
+    a = probe.evaluate(ts)  # the shared probe with training 0's actor ...
+    t = TS()
+    t.actor_params, t.normalizer = flip, stats
+    b = probe.evaluate(t)  # ... and with training 1's
+    for sid, ref in (("synA", a), ("synB", b)):
+        for j in ("hip", "knee"):
+            np.testing.assert_array_equal(q.record[f"quality_pd/{sid}/{j}_rmse_rad"], ref.record[f"quality_pd/{sid}/{j}_rmse_rad"])
+            np.testing.assert_allclose(q.record[f"quality/{sid}/{j}_rmse_rad"], ref.record[f"quality/{sid}/{j}_rmse_rad"], rtol=1e-2)
+    # the two actors do differ on synB, so the routing is what the comparison checks
+    assert abs(a.record["quality/synB/hip_rmse_rad"] - b.record["quality/synB/hip_rmse_rad"]) > 0.02 * b.record["quality/synB/hip_rmse_rad"]
+    # pooled: the headline is the mean over the trainings' subjects, no per-training lists
+    np.testing.assert_allclose(q.record["quality/hip_rmse_rad"],
+                               np.mean([q.record["quality/synA/hip_rmse_rad"], q.record["quality/synB/hip_rmse_rad"]]))
+    assert not q.per_training

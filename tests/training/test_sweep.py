@@ -28,9 +28,12 @@ def test_two_values_x_two_seeds_in_one_program_equal_four_single_runs():
     for _ in range(3):
         ts, mb = sweep.epoch(ts)
     assert sweep._epoch._cache_size() == 1  # one compiled program for the 4 trainings
+    singles = {}
     for i, (lr, s) in enumerate(zip(lrs, seeds)):
-        single = DDPGTrainer(PointMassEnv(), dataclasses.replace(CFG, critic_lr=lr, tau=[5e-3, 5e-3, 1e-2, 1e-2][i]), 15,
-                             randomization_fns=fn)
+        tau = [5e-3, 5e-3, 1e-2, 1e-2][i]
+        if (lr, tau) not in singles:  # one compiled single run per value; seeds reuse it
+            singles[lr, tau] = DDPGTrainer(PointMassEnv(), dataclasses.replace(CFG, critic_lr=lr, tau=tau), 15, randomization_fns=fn)
+        single = singles[lr, tau]
         t1 = single.init(seed=s)
         for _ in range(3):
             t1, m1 = single.epoch(t1)
