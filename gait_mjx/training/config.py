@@ -42,13 +42,14 @@ class RunConfig:
     eval_every_epochs: int = 0  # every this many epochs (0 = never); plain PD once at the start
     stop_hip_rmse_rad: float | None = None  # stop once hip RMSE <= this (and knee, if set) with no fall
     stop_knee_rmse_rad: float | None = None  # ... knee RMSE <= this (the method: 0.028 / 0.035 rad)
+    eval_keep_cycles: int = 10  # cycles kept after the 2 transient ones (gait-mjx eval: 10); fewer = a shorter, cheaper rollout
 
     # ranges for TrainConfig.validate (gait_mjx.config.check_tree; every number must also be finite)
     RANGES = {
         "mass_scales": POSITIVE, "episode_seconds": POSITIVE, "total_env_steps": NON_NEGATIVE,
         "max_episodes": NON_NEGATIVE, "minutes": NON_NEGATIVE, "log_every_epochs": AT_LEAST_ONE,
         "checkpoint_every_epochs": NON_NEGATIVE, "keep_checkpoints": AT_LEAST_ONE, "eval_every_epochs": NON_NEGATIVE,
-        "stop_hip_rmse_rad": POSITIVE, "stop_knee_rmse_rad": POSITIVE,
+        "stop_hip_rmse_rad": POSITIVE, "stop_knee_rmse_rad": POSITIVE, "eval_keep_cycles": AT_LEAST_ONE,
     }
 
 
@@ -133,6 +134,7 @@ RESUMABLE_KEYS = (
     "run.eval_every_epochs",
     "run.stop_hip_rmse_rad",
     "run.stop_knee_rmse_rad",
+    "run.eval_keep_cycles",
 )
 
 

@@ -218,9 +218,12 @@ class QualityProbe:
         return QualityResult(rec, per, bool(self.target.active and all(ok)), slots)
 
 
-def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycles: CycleConfig = CycleConfig()) -> QualityProbe:
+def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycles: CycleConfig | None = None) -> QualityProbe:
     """The probe of a walker training (``gait_mjx.training.run.make_trainer``'s trainer): the run's subjects
-    at nominal mass on the evaluation's env config; per-subject runs evaluate each training on its subject."""
+    at nominal mass on the evaluation's env config; per-subject runs evaluate each training on its subject.
+    ``cycles``: default the evaluation's with ``run.eval_keep_cycles`` kept cycles (10, as gait-mjx eval)."""
+    if cycles is None:
+        cycles = dataclasses.replace(CycleConfig(), keep_cycles=int(getattr(cfg.run, "eval_keep_cycles", 10)))
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.evaluation.rollouts import eval_env_config
 
