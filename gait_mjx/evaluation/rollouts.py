@@ -205,6 +205,14 @@ def run_rollouts(
     return Rollout(dt=float(env.dt), slots=slots, signals=signals, env=env)
 
 
+def masked_actions(actions, mask):
+    """``actions * mask`` where ``mask != 0`` and exactly 0 elsewhere, whatever ``actions`` holds (NaN
+    included; ``NaN * 0`` is NaN): the PD slots of a rollout never depend on the policy's numbers."""
+    import jax.numpy as jnp
+
+    return jnp.where(mask != 0, actions * mask, 0.0)
+
+
 def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, keys, n_steps: int,
                  record_qpos: bool = True) -> dict:
     """The traced rollout of ``run_rollouts`` (call it inside ``jax.jit``): reset every slot with its key,
@@ -237,7 +245,7 @@ def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, ke
 
     def body(carry, _):
         st, fallen = carry
-        a = jnp.where(mask != 0, policy_actions(st.obs) * mask, 0.0)  # PD slots get 0 even for NaN actions
+        a = masked_actions(policy_actions(st.obs), mask)
         ns = jax.vmap(step1, in_axes=(in_axes, g_axes, g_axes, 0, 0))(sys_v, kp, kd, st, a)
 
         def keep(new, old):

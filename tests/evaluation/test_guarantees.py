@@ -16,6 +16,15 @@ from gait_mjx.evaluation import rollouts as RO
 STEPS = 20
 
 
+def test_masked_actions_are_exactly_zero_for_pd_slots_whatever_the_policy_outputs():
+    acts = np.array([[np.nan, np.inf], [0.5, np.nan], [-np.inf, 0.25]], np.float32)
+    mask = np.array([[1.0], [0.0], [1.0]], np.float32)
+    out = np.asarray(RO.masked_actions(acts, mask))
+    np.testing.assert_array_equal(out[1], [0.0, 0.0])
+    np.testing.assert_array_equal(out[[0, 2]], acts[[0, 2]])
+
+
+@pytest.mark.slow
 def test_nan_policy_leaves_plain_pd_untouched():
     env = WalkerEnv(RO.eval_env_config(default_env_config()), [synthetic_reference("syn")], (1.0,))
     nan_act = lambda obs: np.full((obs.shape[0], env.action_size), np.nan, np.float32) + 0.0 * obs[:, :1]
@@ -45,6 +54,7 @@ def _per_subject_policy(subjects, action_size):
     )
 
 
+@pytest.mark.slow
 def test_sweep_of_a_per_subject_run_routes_slots_to_their_actors(tmp_path, monkeypatch, capsys):
     """`gait-mjx sweep --run-dir` of a per-subject run (the run loader stubbed with a per-subject policy):
     each slot gets its subject's actor (was: 'vmap got inconsistent sizes', 2 actors against 4 walkers)."""
