@@ -39,7 +39,7 @@ def kinematic_clearance(env, combination: int, n: int = 200) -> dict:
     import mujoco
     import numpy as np
 
-    from gait_mjx.envs.mujoco_c import _fourier_np
+    from gait_mjx.data.fourier import fourier_eval_np
 
     m = env.mj_models[combination]
     d = mujoco.MjData(m)
@@ -49,7 +49,7 @@ def kinematic_clearance(env, combination: int, n: int = 200) -> dict:
     phases = np.arange(n) / n
     gap = np.zeros(n)
     for i, ph in enumerate(phases):
-        q, _ = _fourier_np(coeffs, float(ph))
+        q, _ = fourier_eval_np(coeffs, float(ph))
         d.qpos[:] = 0.0
         d.qpos[1] = 1.0
         d.qpos[list(env._joints_q)] = q

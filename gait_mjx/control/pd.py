@@ -46,9 +46,18 @@ class ControlConfig:
     knee_torque_limit_nm: float = 80.0  # symmetric; admits the method's knee -10..60 N*m
     ankle_torque_limit_nm: float = 60.0
     pd_at_physics_rate: bool = True  # PD re-evaluated every physics step (residual held per control step)
+    # feedforward torque of the gait phase, learnt per subject by iterative learning control on the MuJoCo C
+    # twin (gait_mjx.envs.feedforward): tau = PD + tau_ff(phase) + residual; 0 iterations = off
+    feedforward_iterations: int = 0
+    feedforward_harmonics: int = 10
+    feedforward_gain: float = 0.5  # ILC step towards the applied torque, 0 < gain <= 1
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
+        if self.feedforward_iterations < 0 or not (1 <= self.feedforward_harmonics <= 30) or not (0 < self.feedforward_gain <= 1):
+            raise ControlConfigError(
+                f"control.feedforward_iterations = {self.feedforward_iterations!r} (>= 0), feedforward_harmonics = "
+                f"{self.feedforward_harmonics!r} (1..30), feedforward_gain = {self.feedforward_gain!r} (0 < gain <= 1)")
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

@@ -59,3 +59,13 @@ def fourier_eval(coeffs: jnp.ndarray, phase: jnp.ndarray):
     df = jnp.sum(w * (-a * s + b * c), axis=-1)
     ddf = jnp.sum(-(w**2) * (a * c + b * s), axis=-1)
     return f, df, ddf
+
+
+def fourier_eval_np(coeffs: np.ndarray, phase: float) -> tuple[np.ndarray, np.ndarray]:
+    """NumPy twin of :func:`fourier_eval` for one phase: (f, df/dphase) (the MuJoCo C walker and the
+    feedforward's learning loop use it; float64)."""
+    h = (coeffs.shape[-1] - 1) // 2
+    w = 2.0 * np.pi * np.arange(1, h + 1)
+    c, s = np.cos(w * phase), np.sin(w * phase)
+    a, b = coeffs[..., 1 : h + 1], coeffs[..., h + 1 :]
+    return coeffs[..., 0] + np.sum(a * c + b * s, -1), np.sum(w * (-a * s + b * c), -1)

@@ -24,17 +24,10 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from gait_mjx.data.fourier import fourier_eval_np
 from gait_mjx.envs.walker_env import WalkerEnv
 
 
-def _fourier_np(coeffs: np.ndarray, phase: float) -> tuple[np.ndarray, np.ndarray]:
-    h = (coeffs.shape[-1] - 1) // 2
-    w = 2.0 * np.pi * np.arange(1, h + 1)
-    c, s = np.cos(w * phase), np.sin(w * phase)
-    a, b = coeffs[..., 1 : h + 1], coeffs[..., h + 1 :]
-    f = coeffs[..., 0] + np.sum(a * c + b * s, -1)
-    df = np.sum(w * (-a * s + b * c), -1)
-    return f, df
 
 
 class CWalker:
@@ -51,7 +44,16 @@ class CWalker:
         self._stride = float(ref.stride_time_s)
         self._kp, self._kd, self._lim = (np.asarray(x, np.float64) for x in (env._kp, env._kd, env._limit))
         self._sys = jax.tree_util.tree_map(np.asarray, env.combination_sys(self.combination))
+        self._ff = np.asarray(self._sys.ff_coeffs, np.float64) if env.uses_feedforward else None
         self.phase = 0.0
+
+    def set_feedforward(self, coeffs: np.ndarray | None) -> None:
+        """Use feedforward Fourier coefficients ``coeffs`` [n_act, 2H+1] (N*m) in the law (None = none)."""
+        self._ff = None if coeffs is None else np.asarray(coeffs, np.float64)
+
+    def reference_q(self) -> np.ndarray:
+        """Reference angles [7] (JOINTS order, rad) at the current phase."""
+        return fourier_eval_np(self._coeffs, self.phase)[0]
 
     def set_state(self, state) -> None:
         """Copy an unbatched MJX env state (qpos, qvel, applied forces, phase)."""
@@ -79,7 +81,7 @@ class CWalker:
         mujoco.mj_step(self.model, self.data)
 
     def _pd(self, phase: float, action: np.ndarray) -> np.ndarray:
-        q, dq = _fourier_np(self._coeffs, phase)
+        q, dq = fourier_eval_np(self._coeffs, phase)
         dq = dq / self._stride
         aq, ar = self.env._act_q, self.env._act_ref
         tau = self._kp * (q[ar] - self.data.qpos[aq]) + self._kd * (dq[ar] - self.data.qvel[aq])
@@ -88,6 +90,8 @@ class CWalker:
             b, j = self.env._act_body, self.env._act_jnt
             moment = np.cross(d.subtree_com[b] - d.xanchor[j], m.body_subtreemass[b][:, None] * m.opt.gravity[None, :])
             tau = tau - np.sum(moment * d.xaxis[j], -1)
+        if self._ff is not None:
+            tau = tau + fourier_eval_np(self._ff, phase)[0]
         tau = tau + self.env.config.control.residual_scale_nm * np.clip(action, -1.0, 1.0)
         return np.clip(tau, -self._lim, self._lim)
 

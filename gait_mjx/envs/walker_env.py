@@ -118,6 +118,7 @@ class WalkerSys:
     leg_length_m: jax.Array
     body_mass_kg: jax.Array  # of the (scaled) model
     height_coeffs: jax.Array  # [3, 2H+1] Fourier coefficients of (hip, ankle_r, ankle_l) heights used by the reward
+    ff_coeffs: jax.Array  # [n_act, 2H_ff+1] feedforward torque of the phase (N*m; gait_mjx.envs.feedforward), 0 if off
 
 
 # Static fields of mjx.Model that may differ between subjects but are unused by this model (no height
@@ -224,10 +225,51 @@ class WalkerEnv(Env):
                 leg_length_m=jnp.asarray(segs[c].leg_length_m, jnp.float32),
                 body_mass_kg=jnp.asarray(float(self.mj_models[c].body_mass.sum()), jnp.float32),
                 height_coeffs=jnp.asarray(hcoeffs[c], jnp.float32),
+                ff_coeffs=jnp.zeros((self._n_act, 2 * config.control.feedforward_harmonics + 1), jnp.float32),
             )
             for c, (i, k) in enumerate(self.combinations)
         ]
         self.sys = self._sys_list[0]
+        self.feedforward_results: dict = {}
+        if self.uses_feedforward:
+            self._learn_feedforward()
+
+    # ------------------------------------------------------------------ feedforward (gait_mjx.envs.feedforward)
+    @property
+    def uses_feedforward(self) -> bool:
+        return self.config.control.feedforward_iterations > 0
+
+    def _learn_feedforward(self) -> None:
+        """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset."""
+        from gait_mjx.envs.feedforward import learn_feedforward
+
+        cfg = self.config
+        ctl = cfg.control
+        plain = dataclasses.replace(
+            cfg, control=dataclasses.replace(ctl, feedforward_iterations=0),
+            reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
+        twin = WalkerEnv(plain, self.subjects, self.mass_scales)
+        reset = jax.jit(twin.reset_with_sys)
+        for i, subj in enumerate(self.subjects):
+            combos = [c for c, (si, _) in enumerate(self.combinations) if si == i]
+            nominal = min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
+            start = reset(twin.combination_sys(nominal), jax.random.PRNGKey(0))
+            res = learn_feedforward(twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics,
+                                    ctl.feedforward_gain)
+            self.feedforward_results[subj.subject_id] = res
+            ff = jnp.asarray(res.coeffs, jnp.float32)
+            for c in combos:
+                self._sys_list[c] = self._sys_list[c].replace(ff_coeffs=ff)
+        self.sys = self._sys_list[0]
+
+    def reset_with_sys(self, sys: WalkerSys, rng: jax.Array) -> State:
+        """``reset(rng)`` of the walker ``sys`` (jit-able with ``sys`` as an argument)."""
+        old = self.sys
+        self.sys = sys
+        try:
+            return self.reset(rng)
+        finally:
+            self.sys = old
 
     def _model_heights(self, c: int, n: int = 100) -> np.ndarray:
         """Fourier coefficients [3, 2H+1] of the model's hip and ankle heights in the reference pose
@@ -376,12 +418,24 @@ class WalkerEnv(Env):
     def pelvis_body(self) -> int:
         return int(self._pelvis)
 
+    @property
+    def tracked_qpos_index(self) -> tuple[int, ...]:
+        """qpos indices of hip_r, knee_r, hip_l, knee_l (the tracked joints)."""
+        return tuple(int(i) for i in self._hipknee_q)
+
+    @property
+    def tracked_reference_index(self) -> tuple[int, ...]:
+        """Their indices in the reference's JOINTS order."""
+        return tuple(int(i) for i in self._hipknee_ref)
+
     # ------------------------------------------------------------------ helpers
     def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array) -> jax.Array:
         rs = reference_state(sys.ref, phase)
         q = d.qpos[self._act_q]
         dq = d.qvel[self._act_q]
         pd = pd_torque(q, dq, rs.q[self._act_ref], rs.dq[self._act_ref], self._kp, self._kd)
+        if self.uses_feedforward:
+            pd = pd + fourier_eval(sys.ff_coeffs, phase)[0]
         grav = None
         if self.config.control.gravity_compensation:
             m = sys.model

@@ -44,7 +44,7 @@ def register(subparsers) -> None:
     s = subparsers.add_parser(
         "sweep", help="evaluate over subjects x mass scales x PD gains (x seeds) in one vmap",
         description="Sweep of PD gains (factors on the env's gains), link-mass scales and seeds. With --run-dir the "
-        "run's policy and PD are swept; without it only PD on the default env config (e.g. to tune gains).",
+        "run's policy and PD are swept; without it only PD on the named configs' env (the rig; e.g. to tune gains).",
     )
     s.add_argument("--run-dir", metavar="DIR", default=None, help="run folder (omit to sweep PD alone on the default env)")
     _add_common(s)
@@ -52,7 +52,8 @@ def register(subparsers) -> None:
     s.add_argument("--kd-scales", nargs="+", type=float, default=[1.0], metavar="F", help="factors on every Kd (default 1)")
     s.add_argument("--seeds", nargs="+", type=int, default=[0], metavar="S", help="reset seeds (with --noisy-reset)")
     s.add_argument("--noisy-reset", action="store_true", help="use the config's reset noise (else deterministic)")
-    s.add_argument("--controllers", nargs="+", choices=("policy", "pd"), default=None, help="default: policy pd (pd without --run-dir)")
+    s.add_argument("--controllers", nargs="+", choices=("policy", "pd", "pd_ff"), default=None,
+                   help="default: policy pd (pd without --run-dir); pd_ff = PD + the feedforward of control.feedforward_iterations")
     s.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                    help="override an env config key, e.g. support.fraction=0.3 or control.knee_torque_limit_nm=120 (repeatable)")
     s.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/sweep or runs/sweep)")
@@ -164,10 +165,10 @@ def _sweep(args) -> int:
         out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "sweep"
     else:
         from gait_mjx.data.reference import default_reference_path, load_references
-        from gait_mjx.envs.walker_env import default_env_config
+        from gait_mjx.training.config import rehab_env_config
 
         subjects = load_references(args.reference or default_reference_path(), args.subjects)
-        env_config, act, obs_size = default_env_config(), None, None
+        env_config, act, obs_size = rehab_env_config(), None, None  # the env the named configs train in
         act_factory = None
         controllers = args.controllers or ["pd"]
         if "policy" in controllers:

@@ -203,10 +203,12 @@ def evaluate(
         combos = [c for c, (si, k) in enumerate(env.combinations)
                   if k == NOMINAL or group[si].subject_id in trained_set or not trained_set]
         steps = n_steps or rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
-        log(f"eval: {len(group)} subject(s), {len(combos)} subject x mass-scale combinations x 2 controllers = "
-            f"{2 * len(combos)} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
+        # with a feedforward torque: also PD + feedforward without the residual (the stronger baseline)
+        ctrls = ("policy", "pd") + (("pd_ff",) if env.uses_feedforward else ())
+        log(f"eval: {len(group)} subject(s), {len(combos)} subject x mass-scale combinations x {len(ctrls)} controllers = "
+            f"{len(ctrls) * len(combos)} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
         t0 = time.time()
-        rollouts.append(run_rollouts(env, None, steps, controllers=("policy", "pd"), act_factory=policy_act_factory(policy),
+        rollouts.append(run_rollouts(env, None, steps, controllers=ctrls, act_factory=policy_act_factory(policy),
                                      combinations=combos))
         log(f"eval: rollouts done in {time.time() - t0:.1f} s")
 

@@ -132,6 +132,13 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     for j in ("hip", "knee"):
         lim = METHOD["mass_robustness_max_increase_pct"][j]
         L.append(f"| {j} RMSE change under ±5 % link mass (worst subject) | < +{lim:g} % | {_pct((worst.get('policy') or {}).get(j))} | {_pct((worst.get('pd') or {}).get(j))} |")
+    if ov.get("pd_ff"):
+        pf = ov["pd_ff"]
+        L.append(f"| stronger baseline, PD + feedforward (ILC, no residual): hip / knee RMSE (rad) | - | "
+                 f"policy {_pct((ov.get('reduction_vs_pd_ff_pct') or {}).get('hip'))} / {_pct((ov.get('reduction_vs_pd_ff_pct') or {}).get('knee'))} against it | "
+                 f"{_ms((pf.get('rmse_rad') or {}).get('hip'), 4)} / {_ms((pf.get('rmse_rad') or {}).get('knee'), 4)} "
+                 f"({_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('hip'))} / {_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('knee'))} vs PD); "
+                 f"torque-rate RMS {_f(pf.get('torque_rate_rms'), 1)} |")
     L.append("")
     if results.get("notes"):
         for n in results["notes"]:
@@ -143,7 +150,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("| subject | trained on | controller | hip RMSE (rad) | knee RMSE (rad) | hip RMSE (deg) | knee RMSE (deg) | max err (rad) | torque-rate RMS (N·m/s) | effort (N²m²) | speed (m/s, subject's) | stride (s, subject's) | cycles kept | fell |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for sid, s in subj.items():
-        for ctrl in ("policy", "pd"):
+        for ctrl in ("policy", "pd", "pd_ff"):  # pd_ff: PD + feedforward, where the run has one
             m = s.get(ctrl)
             if m is None:
                 continue

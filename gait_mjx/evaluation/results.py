@@ -67,7 +67,8 @@ def assemble(
         rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps,
                                         subject_stride_s=by_id[sid].stride_time_s)
 
-    # nominal: per subject
+    # nominal: per subject ("pd_ff", PD + feedforward without the residual, where the env has a feedforward)
+    ctrls = ("policy", "pd") + (("pd_ff",) if any(k[2] == "pd_ff" for k in records) else ())
     no_cycles: list[str] = []
     for s in subjects:
         sid = s.subject_id
@@ -75,11 +76,13 @@ def assemble(
             "trained_on": sid in trained_ids,
             "reference": {"speed_mps": s.speed_mps, "stride_time_s": s.stride_time_s, "height_m": s.height_m, "mass_kg": s.mass_kg},
         }
-        for ctrl in ("policy", "pd"):
+        for ctrl in ctrls:
             m = dict(records[(sid, NOMINAL, ctrl)].metrics)
             m["falls"] = int(m["fell"])
             entry[ctrl] = m
         entry["comparison"] = _compare(entry["policy"], entry["pd"])
+        if "pd_ff" in entry:
+            entry["comparison_pd_ff"] = _compare(entry["policy"], entry["pd_ff"])
         results["subjects"][sid] = entry
         for ctrl in ("policy", "pd"):
             m = entry[ctrl]
@@ -144,7 +147,8 @@ def _compare(p: dict, b: dict) -> dict[str, Any]:
 
 def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for ctrl in ("policy", "pd"):
+    ctrls = ("policy", "pd") + (("pd_ff",) if all("pd_ff" in v for v in subjects.values()) and subjects else ())
+    for ctrl in ctrls:
         ms = [v[ctrl] for v in subjects.values()]
         o: dict[str, Any] = {"n": len(ms), "falls": int(sum(m["falls"] for m in ms))}
         o["rmse_rad"] = {j: M.pooled_mean_sd([(m.get("rmse_rad") or {}).get(j) for m in ms]) for j in ("hip", "knee") + M.TRACKED}
@@ -180,6 +184,13 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
         out["reduction_pct"][j] = M.reduction_pct(float(np.mean([a for a, _ in pairs])), float(np.mean([b for _, b in pairs]))) if pairs else None
         out["policy_better"][j] = {"subjects": sum(a < b for a, b in pairs), "of": len(pairs)}
     out["torque_rate_reduction_pct"] = M.reduction_pct(out["policy"]["torque_rate_rms"], out["pd"]["torque_rate_rms"])
+    if "pd_ff" in out:  # the same against the stronger baseline, and that baseline against plain PD
+        out["reduction_vs_pd_ff_pct"], out["pd_ff_reduction_vs_pd_pct"] = {}, {}
+        for j in ("hip", "knee"):
+            for key, (a_c, b_c) in (("reduction_vs_pd_ff_pct", ("policy", "pd_ff")), ("pd_ff_reduction_vs_pd_pct", ("pd_ff", "pd"))):
+                pairs = [(_rmse_pair(v[a_c], j), _rmse_pair(v[b_c], j)) for v in subjects.values()]
+                pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+                out[key][j] = M.reduction_pct(float(np.mean([a for a, _ in pairs])), float(np.mean([b for _, b in pairs]))) if pairs else None
     return out
 
 

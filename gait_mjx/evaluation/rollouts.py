@@ -27,7 +27,9 @@ import numpy as np
 
 from gait_mjx.evaluation.metrics import CycleConfig
 
-CONTROLLERS = ("policy", "pd")
+CONTROLLERS = ("policy", "pd", "pd_ff")
+# "policy": PD [+ feedforward] + the residual; "pd": plain PD (no feedforward, no residual: the method's
+# baseline); "pd_ff": PD + the env's feedforward, no residual (the stronger baseline; = "pd" without one)
 
 
 class RolloutError(ValueError):
@@ -116,7 +118,7 @@ def run_rollouts(
     env,
     act_fn: Callable | None,
     n_steps: int,
-    controllers: Sequence[str] = CONTROLLERS,
+    controllers: Sequence[str] = ("policy", "pd"),
     gains: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
     seeds: Sequence[int] = (0,),
     record_qpos: bool = True,
@@ -168,6 +170,9 @@ def run_rollouts(
         sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
         in_axes = jax.tree.map(lambda _: 0, sys_v)
     mask = jnp.asarray([1.0 if controllers[c] == "policy" else 0.0 for c in ctrl], jnp.float32)[:, None]
+    if getattr(env, "uses_feedforward", False):  # plain PD slots run without the feedforward torque
+        ff_on = jnp.asarray([0.0 if controllers[c] == "pd" else 1.0 for c in ctrl], jnp.float32)
+        sys_v, in_axes = per_slot_feedforward(sys_v, in_axes, ff_on)
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(int(seeds[s])), int(k)) for s, k in zip(sidx, comb)])
     if gains is None:
         kp = kd = None
@@ -203,6 +208,18 @@ def run_rollouts(
             "combination": int(comb[i]),
         })
     return Rollout(dt=float(env.dt), slots=slots, signals=signals, env=env)
+
+
+def per_slot_feedforward(sys_v, in_axes, ff_on):
+    """``sys_v`` with its feedforward coefficients scaled per slot by ``ff_on`` [N] (0 = off), batched."""
+    import jax
+    import jax.numpy as jnp
+
+    n = ff_on.shape[0]
+    if in_axes is None:
+        in_axes = jax.tree.map(lambda _: None, sys_v)
+    ff = sys_v.ff_coeffs if in_axes.ff_coeffs == 0 else jnp.broadcast_to(sys_v.ff_coeffs, (n,) + sys_v.ff_coeffs.shape)
+    return sys_v.replace(ff_coeffs=ff * ff_on[:, None, None]), in_axes.replace(ff_coeffs=0)
 
 
 def masked_actions(actions, mask):

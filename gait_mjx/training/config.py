@@ -94,7 +94,11 @@ def rehab_env_config() -> WalkerEnvConfig:
     * PD gains Kp 1200 / 800 N*m/rad, Kd 40 / 20 N*m*s/rad (hip / knee; 4 x and 2 x the env's): the best plain
       PD of ``gait-mjx sweep --kp-scales 1 2 4 --kd-scales 1 2`` on this rig (lowest RMSE, no fall, every
       cycle a stride; docs/envs.md), so that the residual is measured against the stiffest PD that tracks
-      best, not a weakened one. Residual authority 30 N*m per unit action.
+      best, not a weakened one.
+    * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
+      MuJoCo C twin (6 iterations, 10 harmonics; gait_mjx/envs/feedforward.py): PD + feedforward alone cuts
+      plain PD's error by 47-85 % on 4 of the 5 subjects (docs/envs.md). The residual (15 N*m per unit
+      action) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside plain PD.
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
       is largest near the errors left by that PD, 0.01-0.03 rad) and an action-rate penalty ``p_smooth``
       (20 per s) for a smooth residual.
@@ -111,7 +115,7 @@ def rehab_env_config() -> WalkerEnvConfig:
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
         control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
-                                    residual_scale_nm=30.0),
+                                    residual_scale_nm=15.0, feedforward_iterations=6),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
                                    p_smooth=20.0),
     )

@@ -125,6 +125,10 @@ class QualityProbe:
         sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
         in_axes = jax.tree.map(lambda _: 0, sys_v)
         N, T, S = len(comb), self.num_trainings, self.per_training
+        if env.uses_feedforward:  # the plain-PD slots run without the env's feedforward torque, as in eval
+            from gait_mjx.evaluation.rollouts import per_slot_feedforward
+
+            sys_v, in_axes = per_slot_feedforward(sys_v, in_axes, jnp.concatenate([jnp.ones(N), jnp.zeros(N)]))
         keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(0), int(c)) for c in comb2])  # as run_rollouts
         mask = jnp.concatenate([jnp.ones((N, 1), jnp.float32), jnp.zeros((N, 1), jnp.float32)])
         act_size = int(env.action_size)

@@ -149,9 +149,10 @@ def test_walker_signals(single_env, single_fns):
     shapes = {k: np.shape(v) for k, v in sig.items()}
     assert shapes == {
         "q": (7,), "dq": (7,), "q_ref": (7,), "dq_ref": (7,), "torque_nm": (4,), "foot_contact": (2,),
-        "hip_height_m": (), "ankle_heights_m": (2,), "forward_velocity_mps": (), "phase": (),
+        "hip_height_m": (), "ankle_heights_m": (2,), "forward_velocity_mps": (), "carriage_force_n": (), "phase": (),
     }
     assert np.all(np.abs(np.asarray(sig["torque_nm"])) <= 80.0 + 1e-4)
+    assert float(sig["carriage_force_n"]) == 0.0  # no treadmill in the default env
 
 
 def test_bad_input_refused_before_compiling(subjects):
