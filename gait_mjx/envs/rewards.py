@@ -20,12 +20,14 @@ p_pd        sum_{hip,knee x 2} (q - q_ref(phase))^2               rad^2        5
 p_effort    sum_i tau_i^2 (Eq. 28, eta = scale * dt)              (N*m)^2      1e-4
 r_track     mean_{hip,knee x 2} exp(-((q - q_ref) / sigma_q)^2)    1 (0..1)     0 (off; sigma_q 0.05 rad)
 p_smooth    sum_i (a_i - a_prev_i)^2 (action rate of the residual) 1            0 (off)
+p_residual  sum_i a_i^2 (size of the residual action)              1            0 (off)
 =========== ===================================================== ============ =========================
 
-``r_track`` and ``p_smooth`` are not in Eq. 27: a bounded tracking bonus (its gradient does not vanish
-near zero error the way a quadratic's does relative to the other terms, and a large error cannot swamp
-the return) and a penalty on how fast the residual changes (the method's smoothness claim). Both are off
-by default; the named configs set them (``gait_mjx.training.config.rehab_env_config``).
+``r_track``, ``p_smooth`` and ``p_residual`` are not in Eq. 27: a bounded tracking bonus (its gradient does
+not vanish near zero error the way a quadratic's does relative to the other terms, and a large error cannot
+swamp the return), a penalty on how fast the residual changes (the method's smoothness claim), and one on
+how large it is (residual RL's usual regulariser: the residual departs from PD only where that pays). All
+are off by default; the named configs set them (``gait_mjx.training.config.rehab_env_config``).
 
 Scale of a 10 s episode (1000 steps at 100 Hz): a perfect tracker that walks at the subject's speed
 and stays up collects r_survival + r_speed = 200 + 200 = 400 minus its effort (hip/knee torques of
@@ -42,9 +44,9 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort", "r_track", "p_smooth")
+TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort", "r_track", "p_smooth", "p_residual")
 SIGNS = {"r_speed": 1.0, "p_trunk": -1.0, "r_survival": 1.0, "p_zhip": -1.0, "p_za": -1.0, "p_pd": -1.0, "p_effort": -1.0,
-         "r_track": 1.0, "p_smooth": -1.0}
+         "r_track": 1.0, "p_smooth": -1.0, "p_residual": -1.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +62,7 @@ class RewardConfig:
     p_effort: float = 1e-4
     r_track: float = 0.0
     p_smooth: float = 0.0
+    p_residual: float = 0.0
     speed_sigma_mps: float = 0.3
     track_sigma_rad: float = 0.05
 
@@ -108,6 +111,11 @@ def r_track(q: jax.Array, q_ref: jax.Array, sigma: float) -> jax.Array:
 def p_smooth(action: jax.Array, prev_action: jax.Array) -> jax.Array:
     """Action rate: sum of squared changes of the residual action from the previous control step."""
     return jnp.sum(jnp.square(action - prev_action), axis=-1)
+
+
+def p_residual(action: jax.Array) -> jax.Array:
+    """Size of the residual action: sum of its squares."""
+    return jnp.sum(jnp.square(action), axis=-1)
 
 
 def p_effort(torque: jax.Array) -> jax.Array:

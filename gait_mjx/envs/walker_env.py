@@ -572,6 +572,7 @@ class WalkerEnv(Env):
             "p_effort": jnp.sum(tau_sq) / self._substeps,  # Eq. 28 over the control step (mean tau^2)
             "r_track": R.r_track(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref], cfg.reward.track_sigma_rad),
             "p_smooth": R.p_smooth(action, state.info["prev_action"]),
+            "p_residual": R.p_residual(action),
         }
         reward, parts = R.combine(raw, cfg.reward, self._dt)
         obs = self._obs(sys, d, phase, action)

@@ -32,7 +32,7 @@ def test_perfect_tracker_episode_scale():
     """A walker exactly on the reference at the subject's speed for 10 s at 100 Hz, with ~30 N*m rms torques."""
     cfg = R.RewardConfig()
     raw = {"r_speed": 1.0, "p_trunk": 0.0, "r_survival": 1.0, "p_zhip": 0.0, "p_za": 0.0, "p_pd": 0.0,
-           "p_effort": 4 * 30.0**2, "r_track": 1.0, "p_smooth": 0.0}
+           "p_effort": 4 * 30.0**2, "r_track": 1.0, "p_smooth": 0.0, "p_residual": 0.0}
     per_step, _ = R.combine({k: jnp.float32(v) for k, v in raw.items()}, cfg, dt=0.01)
     episode = 1000 * float(per_step)
     assert 380 < episode < 400  # well above the method's stopping threshold of 250
@@ -46,3 +46,4 @@ def test_r_track_is_bounded_and_p_smooth_is_the_action_rate():
     a, prev = jnp.array([0.5, -0.5, 0.0, 1.0]), jnp.array([0.0, 0.0, 0.0, 0.0])
     assert float(R.p_smooth(a, prev)) == pytest.approx(1.5)
     assert float(R.p_smooth(a, a)) == 0.0
+    assert float(R.p_residual(a)) == pytest.approx(1.5) and float(R.p_residual(prev)) == 0.0
