@@ -8,7 +8,9 @@ experiments/results/bench_train_cpu_cpu.json), the method's networks and discoun
 (3e-4 / 1e-3) and tau 5e-3 than the paper's so that learning shows within the budget. A budget of 1e6 env
 steps (~7 minutes after ~1 minute of compilation on 2 free cores) and a 12-minute wall cap on the whole
 loop, compilation included, as a guard on a loaded machine (a capped run leaves a checkpoint; `make train`
-continues it).
+continues it). TD3's critic (two Q heads, target smoothing 0.2 clipped at 0.5, actor every 2nd update) and
+exploration sigma 0.1: with the plain DDPG critic the actor saturated and the residual made the knee worse
+than PD (docs/training.md, "Learning per second").
 """
 
 import dataclasses
@@ -28,6 +30,7 @@ def config() -> TrainConfig:
             num_envs=32, steps_per_epoch=100, updates_per_step=2, learning_starts=5_000,
             normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.1),
             return_window=100,
+            twin_critic=True, policy_delay=2, policy_noise=0.2, noise_clip=0.5,  # TD3's critic (docs/training.md)
         ),
         run=RunConfig(total_env_steps=1_000_000, max_episodes=0, stop_return=None, minutes=12.0,
                       checkpoint_every_epochs=50, keep_checkpoints=2, checkpoint_buffer=True),

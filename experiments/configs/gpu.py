@@ -15,11 +15,17 @@ Measured on one H200 (experiments/results/train_gpu_nvidia-h200.json): 526 k env
 the rule was not reached in 15 min (444 M env steps; the statistic peaked at 181) because two of the five
 subjects' walkers walk backwards (docs/training.md, "Measured").
 
-Quality inside training (gait_mjx/training/quality.py): every 12 epochs (~5 s of training at 0.39 s per epoch
+Quality inside training (gait_mjx/training/quality.py): every 24 epochs (~9 s of training at 0.39 s per epoch
 on one H100/H200) the deterministic evaluation of the 5 subjects at nominal mass, the per-cycle hip / knee
-RMSE of ``gait-mjx eval``; the run stops at the method's 0.028 / 0.035 rad with no fall
-(``experiments/time_to_quality.py RUN_DIR`` reads the time from the log). One evaluation is one jitted
-rollout of 5 walkers over ~1700 control steps: its cost on the GPU is logged as ``quality/eval_s``.
+RMSE of ``gait-mjx eval``; one evaluation is one jitted rollout of ~1700 sequential control steps, ~5 s on
+an H100 (``quality/eval_s``), so every 12 epochs halved the training rate. The run stops at 0.008 / 0.008
+rad with no fall (what the cpu config's policy reached; about 60 % below plain PD on the rig): the method's
+0.028 / 0.035 is below plain PD on the rig already, so stopping there would stop at the first check
+(``experiments/time_to_quality.py RUN_DIR`` reads the time to either from the log).
+
+TD3's critic (two Q heads, target smoothing 0.2 clipped at 0.5, actor every 2nd update) and exploration
+sigma 0.1, as the cpu config (docs/training.md); this combination with the feedforward env has not been
+run on a GPU yet.
 """
 
 import dataclasses
@@ -39,8 +45,9 @@ def config() -> TrainConfig:
             num_envs=4096, steps_per_epoch=50, updates_per_step=8, learning_starts=100_000,
             normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.1),
             return_window=100,
+            twin_critic=True, policy_delay=2, policy_noise=0.2, noise_clip=0.5,  # TD3's critic (docs/training.md)
         ),
         run=RunConfig(mass_scales=(0.95, 1.0, 1.05), max_episodes=1_000_000, stop_return=250.0,
                       total_env_steps=200_000_000, checkpoint_every_epochs=50, checkpoint_buffer=False,
-                      eval_every_epochs=12, stop_hip_rmse_rad=0.028, stop_knee_rmse_rad=0.035),
+                      eval_every_epochs=24, stop_hip_rmse_rad=0.008, stop_knee_rmse_rad=0.008),
     )

@@ -67,6 +67,15 @@ Body-weight support (``support.fraction``, 0 = off): a constant vertical force f
 Optionally the harness also holds the trunk upright: a pitch torque -k * pitch - c * pitch_rate
 (``support.pitch_stiffness_nm_per_rad``, ``support.pitch_damping_nms_per_rad``; 0 = off), updated
 every physics step. Both are off by default.
+
+The rest of the rig (``gait_mjx.envs.rig``, applied by ``apply_rig`` before every physics step; off by
+default, on in the named configs): the treadmill (``treadmill.enabled``: the pelvis carried fore-aft at the
+belt speed by a stiff spring-damper on root_x, free vertically; ``state.info["carriage_force"]``) and elastic
+foot lifters (``lifter.*``: a one-sided dorsiflexion torque on each ankle).
+
+Feedforward (``control.feedforward_iterations`` > 0): a torque of the gait phase per subject,
+``WalkerSys.ff_coeffs`` (Fourier, N*m), learnt when the env is built by iterative learning control on the
+MuJoCo C twin (``gait_mjx.envs.feedforward``) and added to PD: torque = clip(PD + ff(phase) + residual).
 """
 
 from __future__ import annotations

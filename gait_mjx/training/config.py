@@ -100,8 +100,11 @@ def rehab_env_config() -> WalkerEnvConfig:
       plain PD's error by 47-85 % on 4 of the 5 subjects (docs/envs.md). The residual (15 N*m per unit
       action) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside plain PD.
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
-      is largest near the errors left by that PD, 0.01-0.03 rad) and an action-rate penalty ``p_smooth``
-      (20 per s) for a smooth residual.
+      is largest near the errors left by that PD, 0.01-0.03 rad), an action-rate penalty ``p_smooth``
+      (20 per s) for a smooth residual, and a residual-size penalty ``p_residual`` (5 per s): without it the
+      actor saturated (mean |a| 0.87) and the residual made the knee worse than plain PD (cpu config:
+      knee 0.017 against PD's 0.013 rad); with it and the TD3 critic, |a| ~0.15 and both joints beat PD
+      on every subject (docs/training.md).
 
     The overground walker is ``--set env.treadmill.enabled=false env.lifter.stiffness_nm_per_rad_per_kg=0
     env.reward.r_speed=20``; the free one also drops the support (``env.support.fraction=0
@@ -117,7 +120,7 @@ def rehab_env_config() -> WalkerEnvConfig:
         control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
                                     residual_scale_nm=15.0, feedforward_iterations=6),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
-                                   p_smooth=20.0),
+                                   p_smooth=20.0, p_residual=5.0),
     )
 
 
