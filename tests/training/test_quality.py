@@ -35,6 +35,7 @@ def setup():  # builds the probe; it compiles at its first evaluation
     return cfg, subjects, nets, params, stats, probe, ts
 
 
+@pytest.mark.slow  # ~100 s on 2 cores (evaluate's own rollout compile); the loop test below uses the probe fast
 def test_probe_equals_gait_mjx_eval_for_the_same_actor(setup):
     from gait_mjx.evaluation.evaluate import SimplePolicy, evaluate
 
