@@ -28,17 +28,10 @@ LEVELS = (-50.0, 0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0)
 
 
 def load_records(run_dir: pathlib.Path) -> list[dict]:
+    from gait_mjx.training.logging import read_records
+
     path = run_dir / "metrics.jsonl"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no metrics.jsonl (is {run_dir} a gait-mjx train run folder?)")
-    rows = []
-    for i, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path}:{i}: not a JSON record ({e})") from None
+    rows = read_records(run_dir)
     rows = [r for r in rows if "env_steps" in r and "wall_s" in r]
     if not rows:
         raise ValueError(f"{path}: no records with env_steps and wall_s")

@@ -29,22 +29,11 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from gait_mjx.training.logging import json_safe, read_records  # noqa: E402
+
+load_quality_records = read_records  # the run's metrics.jsonl records
+
 TARGET = {"hip_rmse_rad": 0.028, "knee_rmse_rad": 0.035}  # the method's (METHOD.md)
-
-
-def load_quality_records(run_dir: pathlib.Path) -> list[dict]:
-    path = run_dir / "metrics.jsonl"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no metrics.jsonl (is {run_dir} a gait-mjx train run folder?)")
-    rows = []
-    for i, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path}:{i}: not a JSON record ({e})") from None
-    return rows
 
 
 def _num(x) -> float:
@@ -93,16 +82,6 @@ def best(curve: list[dict]) -> dict | None:
     return min(ok, key=lambda c: c["hip_rmse_rad"] + c["knee_rmse_rad"]) if ok else None
 
 
-def _clean(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_clean(v) for v in x]
-    return x
-
-
 def time_to_quality(run_dir: pathlib.Path, hip_max: float = TARGET["hip_rmse_rad"], knee_max: float = TARGET["knee_rmse_rad"],
                     device: str | None = None) -> dict:
     rows = load_quality_records(run_dir)
@@ -138,7 +117,7 @@ def time_to_quality(run_dir: pathlib.Path, hip_max: float = TARGET["hip_rmse_rad
             members.append({"member": m, "time_to_quality_s": None if h is None else h["time_s"], "quality_reached": h,
                             "best": best(c), "curve": c})
         doc["members"] = members
-    return _clean(doc)
+    return json_safe(doc)
 
 
 def main(argv=None) -> int:

@@ -387,8 +387,8 @@ class WalkerEnv(Env):
         """Treadmill belt speed (m/s) of a walker: belt_speed_scale x its subject's walking speed."""
         return self.config.treadmill.belt_speed_scale * sys.ref.speed_mps
 
-    def carriage_force(self, sys: WalkerSys, qpos, qvel, time_s, xp=jnp):
-        """Fore-aft force (N) of the pelvis carriage (0 without the treadmill); ``xp`` numpy for MuJoCo C."""
+    def carriage_force(self, sys: WalkerSys, qpos, qvel, time_s):
+        """Fore-aft force (N) of the pelvis carriage (0 without the treadmill); NumPy or JAX arrays alike."""
         tm = self.config.treadmill
         if not tm.enabled:
             return 0.0 * qpos[0]
@@ -401,7 +401,7 @@ class WalkerEnv(Env):
         lf = self.config.lifter
         mass = sys.body_mass_kg / sys.mass_scale
         f = xp.zeros(self.mj_models[0].nv, dtype=qpos.dtype)
-        fx = self.carriage_force(sys, qpos, qvel, time_s, xp)
+        fx = self.carriage_force(sys, qpos, qvel, time_s)
         lift = rig.lifter_torque_nm(qpos[self._ankle_q], lf.stiffness_nm_per_rad_per_kg * mass, lf.rest_angle_rad, xp)
         if xp is np:
             f[0] = fx

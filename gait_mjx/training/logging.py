@@ -29,14 +29,32 @@ def summarize(metrics: dict[str, Any]) -> tuple[dict[str, float], dict[str, list
     return means, per
 
 
-def _clean(x):
+def json_safe(x):
+    """``x`` with non-finite floats replaced by None (standard JSON has no NaN), through dicts and lists."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
+        return {k: json_safe(v) for k, v in x.items()}
     if isinstance(x, list):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
     return x
+
+
+def read_records(run_dir: pathlib.Path) -> list[dict]:
+    """The records of ``RUN_DIR/metrics.jsonl``; a missing file or a line that is not JSON is an error
+    naming the file (and the line)."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no metrics.jsonl (is {run_dir} a gait-mjx train run folder?)")
+    rows = []
+    for i, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}:{i}: not a JSON record ({e})") from None
+    return rows
 
 
 def trim_metrics(path: pathlib.Path, last_epoch: int) -> int:
@@ -90,7 +108,7 @@ class RunLogger:
         rec = dict(record)
         if per_training:
             rec["per_training"] = per_training
-        self.jsonl.write(json.dumps(_clean(rec)) + "\n")
+        self.jsonl.write(json.dumps(json_safe(rec)) + "\n")
         self.jsonl.flush()
         if self.tb is not None:
             step = int(record.get("env_steps", 0))

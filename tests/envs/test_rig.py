@@ -16,6 +16,7 @@ from gait_mjx.data.reference import default_reference_path, load_references
 from gait_mjx.envs import rig
 from gait_mjx.envs.mujoco_c import CWalker
 from gait_mjx.envs.walker_env import EnvConfigError, WalkerEnv, default_env_config
+from gait_mjx.envs.walker_model import site_ids
 from gait_mjx.training.config import rehab_env_config
 
 
@@ -50,7 +51,8 @@ def pd_run(rig_env):
     w = CWalker(rig_env)
     w.set_state(s0)
     m, d = w.model, w.data
-    toe = [int(i) for i in rig_env._contact_sites]
+    ids = site_ids(m)
+    toe = [ids[n] for n in ("heel_r", "toe_r", "heel_l", "toe_l")]
     rec = {"t": [], "x": [], "vx": [], "z": [], "ankle": [], "qfrc": [], "contact": [], "heel_vx": []}
     heel_r = toe[0]
     prev_heel = d.site_xpos[heel_r, 0]
