@@ -81,7 +81,7 @@ MuJoCo C twin (``gait_mjx.envs.feedforward``) and added to PD: torque = clip(PD 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -162,7 +162,10 @@ def _unify_static(models: list[mjx.Model]) -> list[mjx.Model]:
 class WalkerEnv(Env):
     """Planar walker tracking a subject's reference gait (see the module docstring for the tables)."""
 
-    def __init__(self, config: WalkerEnvConfig, subjects: Sequence[SubjectReference], mass_scales: Sequence[float] = (1.0,)):
+    def __init__(self, config: WalkerEnvConfig, subjects: Sequence[SubjectReference], mass_scales: Sequence[float] = (1.0,),
+                 feedforward: Mapping[str, np.ndarray] | None = None):
+        """``feedforward``: {subject_id: coeffs [n_act, 2H+1] N*m} already learnt for this config (another env's
+        ``feedforward_coeffs``, e.g. the training env's for the quality probe); subjects not in it are learnt."""
         config.validate()
         if not subjects:
             raise EnvConfigError("WalkerEnv: no subjects given")
@@ -241,17 +244,40 @@ class WalkerEnv(Env):
         self.sys = self._sys_list[0]
         self.feedforward_results: dict = {}
         if self.uses_feedforward:
-            self._learn_feedforward()
+            self._learn_feedforward(dict(feedforward or {}))
 
     # ------------------------------------------------------------------ feedforward (gait_mjx.envs.feedforward)
     @property
     def uses_feedforward(self) -> bool:
         return self.config.control.feedforward_iterations > 0
 
-    def _learn_feedforward(self) -> None:
-        """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset."""
+    @property
+    def feedforward_coeffs(self) -> dict[str, np.ndarray]:
+        """{subject_id: the feedforward coefficients [n_act, 2H+1] N*m of its walkers} (zeros without one)."""
+        out = {}
+        for c, (i, _) in enumerate(self.combinations):
+            out.setdefault(self.subjects[i].subject_id, np.asarray(self._sys_list[c].ff_coeffs))
+        return out
+
+    def _learn_feedforward(self, known: dict[str, np.ndarray]) -> None:
+        """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset;
+        subjects in ``known`` take those coefficients instead (checked for shape)."""
         from gait_mjx.envs.feedforward import learn_feedforward
 
+        shape = (self._n_act, 2 * self.config.control.feedforward_harmonics + 1)
+        for sid, ff in known.items():
+            if np.shape(ff) != shape or not np.all(np.isfinite(ff)):
+                raise EnvConfigError(f"WalkerEnv: feedforward of subject {sid!r} must be finite with shape {shape} "
+                                     f"(control.feedforward_harmonics), got {np.shape(ff)}")
+        todo = [i for i, s in enumerate(self.subjects) if s.subject_id not in known]
+        for i, subj in enumerate(self.subjects):
+            if subj.subject_id in known:
+                ff = jnp.asarray(known[subj.subject_id], jnp.float32)
+                for c in [c for c, (si, _) in enumerate(self.combinations) if si == i]:
+                    self._sys_list[c] = self._sys_list[c].replace(ff_coeffs=ff)
+        self.sys = self._sys_list[0]
+        if not todo:
+            return
         cfg = self.config
         ctl = cfg.control
         plain = dataclasses.replace(
@@ -259,7 +285,8 @@ class WalkerEnv(Env):
             reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
         twin = WalkerEnv(plain, self.subjects, self.mass_scales)
         reset = jax.jit(twin.reset_with_sys)
-        for i, subj in enumerate(self.subjects):
+        for i in todo:
+            subj = self.subjects[i]
             combos = [c for c, (si, _) in enumerate(self.combinations) if si == i]
             nominal = min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
             start = reset(twin.combination_sys(nominal), jax.random.PRNGKey(0))

@@ -53,3 +53,18 @@ def test_plain_pd_slots_of_a_rollout_have_no_feedforward(ff_env):
 def test_bad_feedforward_settings_name_the_key(override):
     with pytest.raises(ControlConfigError, match="feedforward"):
         apply_overrides(rehab_env_config(), [override]).validate()
+
+
+def test_a_known_feedforward_is_reused_not_relearnt(ff_env):
+    known = ff_env.feedforward_coeffs
+    assert set(known) == {"2014015"}
+    env2 = WalkerEnv(ff_env.config, ff_env.subjects, mass_scales=(1.0,), feedforward=known)
+    assert env2.feedforward_results == {}  # nothing learnt
+    np.testing.assert_array_equal(np.asarray(env2.combination_sys(0).ff_coeffs), known["2014015"])
+
+
+def test_a_known_feedforward_of_the_wrong_shape_names_the_subject(ff_env):
+    from gait_mjx.envs.walker_env import EnvConfigError
+
+    with pytest.raises(EnvConfigError, match="2014015.*shape"):
+        WalkerEnv(ff_env.config, ff_env.subjects, mass_scales=(1.0,), feedforward={"2014015": np.zeros((4, 3))})
