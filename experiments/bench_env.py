@@ -51,6 +51,8 @@ def main(argv=None) -> int:
     ap.add_argument("--c-seconds", type=float, default=2.0, help="simulated seconds for the MuJoCo C rates")
     ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parent / "results"))
     ap.add_argument("--tag", default="", help="appended to the output file name")
+    ap.add_argument("--env", choices=("rehab", "default"), default="rehab",
+                    help="base env config: the named configs' rig (rehab_env_config) or the env defaults (overground)")
     ap.add_argument("overrides", nargs="*", help="env config overrides key=value (e.g. sim.iterations=4)")
     args = ap.parse_args(argv)
 
@@ -63,7 +65,10 @@ def main(argv=None) -> int:
     from gait_mjx.envs.mujoco_c import CWalker
     from gait_mjx.envs.walker_env import WalkerEnv, default_env_config, wrap_for_training
 
-    cfg = apply_overrides(default_env_config(), args.overrides)
+    from gait_mjx.training.config import rehab_env_config
+
+    base = rehab_env_config() if args.env == "rehab" else default_env_config()
+    cfg = apply_overrides(base, args.overrides)
     subjects, ref_src = _subjects(args.reference)
     scales = tuple(float(x) for x in args.mass_scales.split(","))
     env = WalkerEnv(cfg, subjects, mass_scales=scales)
@@ -164,6 +169,7 @@ def main(argv=None) -> int:
         "control_dt_s": env.dt,
         "substeps": env._substeps,
         "env_config": to_dict(cfg),
+        "base_env": args.env,
         "overrides": args.overrides,
         "results": results,
         "mujoco_c": c,

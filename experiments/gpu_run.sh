@@ -27,9 +27,14 @@ while [ $# -gt 0 ]; do
     *) args+=("$1"); shift ;;
   esac
 done
+t_start=$(date +%s.%N)
 python3 -m gait_mjx.cli train --config "$config" --run-dir "$run" --minutes "$minutes" --no-progress "${args[@]}" \
   > "$out/train_$name.log" 2>&1
-echo "train exit $?"
+rc=$?
+t_end=$(date +%s.%N)
+# the whole process, interpreter start and the final checkpoint included (an upper bound of time to quality)
+python3 -c "print(f'process_wall_s {$t_end - $t_start:.1f}')" | tee "$out/process_wall_$name.txt"
+echo "train exit $rc"
 tail -n 25 "$out/train_$name.log"
 python3 experiments/time_to_quality.py "$run" --out "$out/time_to_quality_$name.json" 2>&1 | tail -n 5
 cp "$run/metrics.jsonl" "$out/metrics_$name.jsonl"
