@@ -11,7 +11,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def config_and_subjects(name: str | None, overrides: list[str]):
     """(config name, TrainConfig, subjects of the shipped default reference) as ``gait-mjx train`` builds them."""
     from gait_mjx.data.reference import default_reference_path, load_references
-    from gait_mjx.training.config import build_config, default_config_name
+    from gait_mjx.configs import build_config, default_config_name
 
     name = name or default_config_name()
     cfg = build_config(name, overrides)

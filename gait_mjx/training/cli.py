@@ -21,10 +21,10 @@ def register(subparsers) -> None:
         "train",
         help="train the DDPG residual (PD + learned torque) of the walker",
         description="Train DDPG over many parallel walkers. The default config is 'gpu' on a GPU, else 'cpu' "
-        "(named configs: experiments/configs/). A run folder holds config.json, reference.json, metrics.jsonl, "
+        "(named configs: gait_mjx/configs/). A run folder holds config.json, reference.json, metrics.jsonl, "
         "TensorBoard events (tb/) and Orbax checkpoints (checkpoints/).",
     )
-    p.add_argument("--config", metavar="NAME", help="named config (experiments/configs/NAME.py); default: gpu on a GPU, else cpu")
+    p.add_argument("--config", metavar="NAME", help="named config (gait_mjx/configs/NAME.py); default: gpu on a GPU, else cpu")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], help="override a config key, e.g. ddpg.batch_size=256 (repeatable)")
     p.add_argument("--subjects", metavar="ID", nargs="+", help="subject ids of the reference file (default: all)")
     p.add_argument("--reference", metavar="FILE", help="reference file (default: the shipped assets/references/default.json)")
@@ -74,11 +74,10 @@ def main(args: argparse.Namespace) -> int:
     from gait_mjx.config import ConfigError, apply_overrides, load_config, save_config
     from gait_mjx.data.reference import default_reference_path, load_references, save_references
     from gait_mjx.training.checkpoint import CheckpointError, Checkpointer, latest_epoch
+    from gait_mjx.configs import build_config, default_config_name
     from gait_mjx.training.config import (
         TrainConfig,
-        build_config,
         config_fingerprint,
-        default_config_name,
         RESUMABLE_KEYS,
         incompatible_differences,
     )

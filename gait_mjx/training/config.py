@@ -1,26 +1,20 @@
 """Training config: one frozen nested dataclass ``TrainConfig(name, ddpg, env, run)``.
 
-Named configs live in ``experiments/configs/<name>.py`` (each a ``config() -> TrainConfig`` built from
-:func:`default_train_config`); ``load_named_config(name)`` finds them and ``default_config_name()`` picks
-``gpu`` when JAX runs on a GPU, else ``cpu``. Dotted overrides (``--set ddpg.batch_size=256``) go through
-``gait_mjx.config.apply_overrides``.
+The named configs (``gait_mjx.configs``: ``cpu``, ``gpu``, ``paper``) are built from
+:func:`default_train_config`; ``gait_mjx.configs.build_config(name, overrides)`` loads one with dotted
+overrides (``--set ddpg.batch_size=256``, through ``gait_mjx.config.apply_overrides``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 import json
-import pathlib
 from typing import Any
 
 from gait_mjx.agents.ddpg.config import DDPGConfig
-from gait_mjx.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, ConfigError, apply_overrides, check_tree, to_dict
+from gait_mjx.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, ConfigError, check_tree, to_dict
 from gait_mjx.envs.walker_env import WalkerEnvConfig, default_env_config
-
-CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "configs"
-
 
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
@@ -169,34 +163,3 @@ def config_fingerprint(cfg: TrainConfig) -> str:
     """A hash of everything that fixes the TrainingState's meaning (all keys but RESUMABLE_KEYS)."""
     flat = {k: v for k, v in _flat(to_dict(cfg)).items() if k not in RESUMABLE_KEYS}
     return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def available_configs() -> list[str]:
-    return sorted(p.stem for p in CONFIG_DIR.glob("*.py") if not p.stem.startswith("_"))
-
-
-def load_named_config(name: str) -> TrainConfig:
-    """``experiments/configs/<name>.py``'s ``config()``; ConfigError names the available ones."""
-    path = CONFIG_DIR / f"{name}.py"
-    if not name or "/" in name or not path.is_file():
-        raise ConfigError(f"unknown config name {name!r}; available: {', '.join(available_configs()) or '(none)'} (in {CONFIG_DIR})")
-    spec = importlib.util.spec_from_file_location(f"gait_mjx_experiment_config_{name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    if not hasattr(mod, "config"):
-        raise ConfigError(f"{path}: defines no config() function")
-    cfg = mod.config()
-    if not isinstance(cfg, TrainConfig):
-        raise ConfigError(f"{path}: config() returned {type(cfg).__name__}, expected TrainConfig")
-    return dataclasses.replace(cfg, name=name)
-
-
-def default_config_name() -> str:
-    import jax
-
-    return "gpu" if jax.default_backend() == "gpu" else "cpu"
-
-
-def build_config(name: str | None, overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
-    cfg = load_named_config(name or default_config_name())
-    return apply_overrides(cfg, list(overrides)).validate()

@@ -280,7 +280,8 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
     from gait_mjx.config import save_config
     from gait_mjx.data.reference import default_reference_path, load_references, save_references
     from gait_mjx.training.checkpoint import Checkpointer
-    from gait_mjx.training.config import build_config, config_fingerprint, default_config_name
+    from gait_mjx.configs import build_config, default_config_name
+    from gait_mjx.training.config import config_fingerprint
     from gait_mjx.training.logging import RunLogger
     from gait_mjx.training.loop import Budget, train_loop
     from gait_mjx.training.quality import make_quality_probe

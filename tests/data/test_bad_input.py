@@ -96,7 +96,7 @@ def test_csv_write_failing_midway_keeps_the_old_file(small_set, tmp_path):
 
 def test_config_write_failing_midway_keeps_the_old_file(tmp_path):
     from gait_mjx.config import save_config
-    from gait_mjx.training.config import load_named_config
+    from gait_mjx.configs import load_named_config
 
     out = tmp_path / "config.json"
     save_config(load_named_config("cpu"), out)

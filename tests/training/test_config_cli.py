@@ -7,15 +7,8 @@ import pytest
 
 from gait_mjx.cli import main as cli_main
 from gait_mjx.config import ConfigError, apply_overrides, load_config, save_config
-from gait_mjx.training.config import (
-    TrainConfig,
-    available_configs,
-    build_config,
-    config_fingerprint,
-    default_config_name,
-    incompatible_differences,
-    load_named_config,
-)
+from gait_mjx.configs import available_configs, build_config, default_config_name, load_named_config
+from gait_mjx.training.config import TrainConfig, config_fingerprint, incompatible_differences
 
 
 def test_named_configs_load_and_differ():

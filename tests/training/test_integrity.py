@@ -140,7 +140,7 @@ def test_checksums_are_saved_and_an_intact_restore_warns_nothing(tmp_path, train
 ])
 def test_every_numeric_config_field_is_range_checked(override, key):
     from gait_mjx.config import ConfigError
-    from gait_mjx.training.config import build_config
+    from gait_mjx.configs import build_config
 
     with pytest.raises(ValueError, match=rf"^{key.replace('.', r'[.]')} = ") as e:
         build_config("cpu", [override])
@@ -148,7 +148,7 @@ def test_every_numeric_config_field_is_range_checked(override, key):
 
 
 def test_shipped_configs_pass_validation():
-    from gait_mjx.training.config import available_configs, build_config
+    from gait_mjx.configs import available_configs, build_config
 
     for name in available_configs():
         build_config(name).validate()
@@ -166,7 +166,7 @@ def test_cli_refuses_a_bad_number_before_building_anything(tmp_path, capsys):
 
 def test_config_with_nan_is_never_written(tmp_path):
     from gait_mjx.config import ConfigError, save_config
-    from gait_mjx.training.config import load_named_config
+    from gait_mjx.configs import load_named_config
 
     cfg = load_named_config("cpu")
     bad = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, actor_lr=float("nan")))

@@ -12,7 +12,7 @@ from gait_mjx.agents.ddpg.toy_env import PointMassEnv, gain_randomization
 from gait_mjx.agents.ddpg.train import DDPGTrainer
 from gait_mjx.cli import main as cli_main
 from gait_mjx.config import ConfigError
-from gait_mjx.training.config import build_config
+from gait_mjx.configs import build_config
 from gait_mjx.training.sweep import SweepError, check_fits, member_rows, plan_sweep, plot_quality, write_tables
 
 CFG = DDPGConfig(num_envs=4, steps_per_epoch=8, batch_size=16, buffer_size=300, learning_starts=16, updates_per_step=2,
