@@ -21,12 +21,17 @@ p_effort    sum_i tau_i^2 (Eq. 28, eta = scale * dt)              (N*m)^2      1
 r_track     mean_{hip,knee x 2} exp(-((q - q_ref) / sigma_q)^2)    1 (0..1)     0 (off; sigma_q 0.05 rad)
 p_smooth    sum_i (a_i - a_prev_i)^2 (action rate of the residual) 1            0 (off)
 p_residual  sum_i a_i^2 (size of the residual action)              1            0 (off)
+p_trate     sum_i ((tau_i - tau_prev_i) / dt)^2 (applied torque   (N*m/s)^2    0 (off)
+            rate between control steps, at the last physics step: what the evaluation's torque-rate RMS
+            measures, PD + feedforward + residual together)
 =========== ===================================================== ============ =========================
 
-``r_track``, ``p_smooth`` and ``p_residual`` are not in Eq. 27: a bounded tracking bonus (its gradient does
+``r_track``, ``p_smooth``, ``p_residual`` and ``p_trate`` are not in Eq. 27: a bounded tracking bonus (its gradient does
 not vanish near zero error the way a quadratic's does relative to the other terms, and a large error cannot
 swamp the return), a penalty on how fast the residual changes (the method's smoothness claim), and one on
-how large it is (residual RL's usual regulariser: the residual departs from PD only where that pays). All
+how large it is (residual RL's usual regulariser: the residual departs from PD only where that pays), and
+one on the rate of the whole applied torque (the evaluation's smoothness metric itself: PD's own torque
+changes are in it, so the policy is charged for the PD torque its motion causes). All
 are off by default; the named configs set them (``gait_mjx.training.config.rehab_env_config``).
 
 Scale of a 10 s episode (1000 steps at 100 Hz): a perfect tracker that walks at the subject's speed
@@ -44,14 +49,15 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort", "r_track", "p_smooth", "p_residual")
+TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort", "r_track", "p_smooth", "p_residual",
+         "p_trate")
 SIGNS = {"r_speed": 1.0, "p_trunk": -1.0, "r_survival": 1.0, "p_zhip": -1.0, "p_za": -1.0, "p_pd": -1.0, "p_effort": -1.0,
-         "r_track": 1.0, "p_smooth": -1.0, "p_residual": -1.0}
+         "r_track": 1.0, "p_smooth": -1.0, "p_residual": -1.0, "p_trate": -1.0}
 
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
-    """Rate scales (per second) of the seven Eq. 27 terms and the two extra ones, and their tolerances."""
+    """Rate scales (per second) of the seven Eq. 27 terms and the extra ones (r_track, p_smooth, p_residual, p_trate), and their tolerances."""
 
     r_speed: float = 20.0
     p_trunk: float = 20.0
@@ -63,6 +69,7 @@ class RewardConfig:
     r_track: float = 0.0
     p_smooth: float = 0.0
     p_residual: float = 0.0
+    p_trate: float = 0.0
     speed_sigma_mps: float = 0.3
     track_sigma_rad: float = 0.05
 
@@ -116,6 +123,11 @@ def p_smooth(action: jax.Array, prev_action: jax.Array) -> jax.Array:
 def p_residual(action: jax.Array) -> jax.Array:
     """Size of the residual action: sum of its squares."""
     return jnp.sum(jnp.square(action), axis=-1)
+
+
+def p_trate(torque: jax.Array, prev_torque: jax.Array, dt: float) -> jax.Array:
+    """Applied-torque rate: sum of squared (tau - tau_prev) / dt between control steps ((N*m/s)^2)."""
+    return jnp.sum(jnp.square((torque - prev_torque) / dt), axis=-1)
 
 
 def p_effort(torque: jax.Array) -> jax.Array:

@@ -609,6 +609,8 @@ class WalkerEnv(Env):
             "r_track": R.r_track(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref], cfg.reward.track_sigma_rad),
             "p_smooth": R.p_smooth(action, state.info["prev_action"]),
             "p_residual": R.p_residual(action),
+            # 0 on an episode's first step: reset's torque is exactly zero (no previous control step)
+            "p_trate": jnp.where(jnp.any(state.info["torque"] != 0.0), R.p_trate(tau_last, state.info["torque"], self._dt), 0.0),
         }
         reward, parts = R.combine(raw, cfg.reward, self._dt)
         obs = self._obs(sys, d, phase, action)
