@@ -29,7 +29,7 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 
-def _subjects(reference: str | None):
+def reference_subjects(reference: str | None):
     from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.envs.synthetic import synthetic_subjects
 
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
 
     base = rehab_env_config() if args.env == "rehab" else default_env_config()
     cfg = apply_overrides(base, args.overrides)
-    subjects, ref_src = _subjects(args.reference)
+    subjects, ref_src = reference_subjects(args.reference)
     scales = tuple(float(x) for x in args.mass_scales.split(","))
     env = WalkerEnv(cfg, subjects, mass_scales=scales)
     dev = jax.devices()[0]
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
         row = {
             "batch": b,
             "env_steps_per_s": b * args.steps / best,
-            "physics_steps_per_s": b * args.steps * env._substeps / best,
+            "physics_steps_per_s": b * args.steps * env.substeps / best,
             "ms_per_batched_step": 1e3 * best / args.steps,
             "reset_compile_s": t_reset,
             "step_compile_and_first_run_s": t_compile,
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     m, d = cw.model, cw.data
     cw.set_state(s0)
     d.ctrl[:] = 0.0
-    n_phys = n_ctrl * env._substeps
+    n_phys = n_ctrl * env.substeps
     t0 = time.perf_counter()
     for i in range(n_phys):
         mujoco.mj_step(m, d)
@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     c = {
         "control_law_env_steps_per_s_1_thread": c_ctrl,
         "bare_mj_step_physics_steps_per_s_1_thread": c_phys,
-        "bare_mj_step_env_steps_per_s_1_thread": c_phys / env._substeps,
+        "bare_mj_step_env_steps_per_s_1_thread": c_phys / env.substeps,
         "host_cpu_count": os.cpu_count(),
         "note": "C rates are for one thread; multiply by cores for an ideal CPU pool",
     }
@@ -167,7 +167,7 @@ def main(argv=None) -> int:
         "steps_per_call": args.steps,
         "repeats": args.repeats,
         "control_dt_s": env.dt,
-        "substeps": env._substeps,
+        "substeps": env.substeps,
         "env_config": to_dict(cfg),
         "base_env": args.env,
         "overrides": args.overrides,

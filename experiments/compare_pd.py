@@ -29,7 +29,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gait_mjx.agents.ddpg.train import BatchedEnv  # noqa: E402
-from gait_mjx.training.run import HIPKNEE, load_trained_policy, make_env  # noqa: E402
+from gait_mjx.training.run import load_trained_policy, make_env  # noqa: E402
 
 
 def rollout_metrics(env, randomization_fn, act, num_walkers: int, steps: int, seed: int = 0) -> dict:
@@ -37,7 +37,7 @@ def rollout_metrics(env, randomization_fn, act, num_walkers: int, steps: int, se
     from gait_mjx.envs.walker_env import walker_signals
 
     benv = BatchedEnv(env, num_walkers, episode_length=steps + 1, randomization_fn=randomization_fn)
-    idx = jnp.asarray(HIPKNEE)
+    idx = jnp.asarray(env.layout.tracked_ref)  # hip_r, knee_r, hip_l, knee_l in JOINTS order
 
     @jax.jit
     def run(sys_v, key):

@@ -53,9 +53,9 @@ def main(argv=None) -> int:
     from gait_mjx.envs.walker_env import WalkerEnv, default_env_config
 
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-    from bench_env import _subjects
+    from bench_env import reference_subjects
 
-    subjects, ref_src = _subjects(args.reference)
+    subjects, ref_src = reference_subjects(args.reference)
     dev = jax.devices()[0]
     device = getattr(dev, "device_kind", dev.platform) or dev.platform
     n_sub = len(subjects)
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
 
             def body(s, _):
                 s = venv.step(s, jnp.zeros((batch, env.action_size)))
-                q = s.pipeline_state.qpos[:, env._joints_q]
+                q = s.pipeline_state.qpos[:, env.layout.joints_qpos]
                 e = (q - s.info["q_ref"])[:, hk]
                 return s, (s.done, e, s.reward, s.info["torque"])
 

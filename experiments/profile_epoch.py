@@ -114,12 +114,12 @@ def profile(cfg, subjects, steps: int, repeats: int) -> dict:
     upd_trainer = trainer if d.updates_per_step > 0 else make_trainer(
         dataclasses.replace(cfg_epoch, ddpg=dataclasses.replace(cfg_epoch.ddpg, updates_per_step=1)), subjects)
 
-    fields = upd_trainer._LEARNER_FIELDS
+    fields = upd_trainer.LEARNER_FIELDS
 
     def upd_scan(ts, key):
         # carries only the learner (as the epoch does); the buffer is a loop invariant
         def f(learner, k):
-            nts, info = upd_trainer._updates(ts.replace(**learner), k)
+            nts, info = upd_trainer.gradient_updates(ts.replace(**learner), k)
             return {f: getattr(nts, f) for f in fields}, info["critic_loss"]
 
         learner, loss = jax.lax.scan(f, {f: getattr(ts, f) for f in fields}, jax.random.split(key, steps))

@@ -67,9 +67,9 @@ def main(argv=None) -> int:
     from gait_mjx.envs.walker_env import WalkerEnv, default_env_config
 
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-    from bench_env import _subjects
+    from bench_env import reference_subjects
 
-    subjects, ref_src = _subjects(args.reference)
+    subjects, ref_src = reference_subjects(args.reference)
     dev = jax.devices()[0]
     device = getattr(dev, "device_kind", dev.platform) or dev.platform
     base = ["support.fraction=0.3", "support.pitch_stiffness_nm_per_rad=300", "support.pitch_damping_nms_per_rad=30",
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
             def body(s, _):
                 s = venv.step(s, jnp.zeros((args.batch, env.action_size)))
                 d = s.pipeline_state
-                pen = jnp.min(d.site_xpos[:, env._contact_sites, 2], axis=-1) - env._radius
+                pen = jnp.min(d.site_xpos[:, env.layout.contact_sites, 2], axis=-1) - env.config.model.contact_radius_m
                 return s, (s.done, d.qpos, pen)
 
             _, out = jax.lax.scan(body, s, None, length=n)

@@ -52,7 +52,7 @@ def kinematic_clearance(env, combination: int, n: int = 200) -> dict:
         q, _ = fourier_eval_np(coeffs, float(ph))
         d.qpos[:] = 0.0
         d.qpos[1] = 1.0
-        d.qpos[list(env._joints_q)] = q
+        d.qpos[env.layout.joints_qpos] = q
         d.qpos[2] = 0.0  # trunk upright, as the harness holds it
         mujoco.mj_kinematics(m, d)
         z = {s: float(d.site_xpos[j, 2]) for s, j in sid.items()}
@@ -68,12 +68,10 @@ def pd_ground_impulses(env, combination: int, seconds: float, stance_fraction: f
     import mujoco
     import numpy as np
 
-    from gait_mjx.agents.ddpg.train import _with_sys
     from gait_mjx.envs.mujoco_c import CWalker
 
     w = CWalker(env, combination)
-    with _with_sys(env, env.combination_sys(combination)) as e:
-        s0 = jax.jit(e.reset)(jax.random.PRNGKey(0))  # eager MJX on CPU takes a minute
+    s0 = jax.jit(env.reset_with_sys)(env.combination_sys(combination), jax.random.PRNGKey(0))  # eager MJX on CPU takes a minute
     s0 = s0.replace(info={**s0.info, "phase": jax.numpy.zeros(())})
     w.set_state(s0)
     m, d = w.model, w.data
@@ -95,8 +93,8 @@ def pd_ground_impulses(env, combination: int, seconds: float, stance_fraction: f
             world = con.frame.reshape(3, 3).T @ f6[:3]  # force of geom1 on geom2, world frame
             leg_phase = (w.phase - 0.5 * feet.index(foot)) % 1.0
             part = "stance" if leg_phase < stance_fraction else "swing"
-            imp[f"forward_{part}"] += sign * float(world[0]) * env._phys_dt
-            imp[f"vertical_{part}"] += sign * float(world[2]) * env._phys_dt
+            imp[f"forward_{part}"] += sign * float(world[0]) * env.physics_dt
+            imp[f"vertical_{part}"] += sign * float(world[2]) * env.physics_dt
 
     for _ in range(steps):
         w.control_step(zero, on_physics_step=count_contacts)

@@ -14,10 +14,11 @@ which a sibling temporary file guarantees.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import pathlib
 import tempfile
-from typing import Iterable, Iterator
+from typing import Any, Iterable, Iterator
 
 
 class OutputPathError(ValueError):
@@ -94,3 +95,19 @@ def write_lines(path: str | os.PathLike, lines: Iterable[str], encoding: str = "
             for ln in lines:
                 f.write(ln + "\n")
     return pathlib.Path(path)
+
+
+def json_safe(x: Any) -> Any:
+    """``x`` as standard JSON can hold it, through dicts, lists and tuples: non-finite floats -> None (JSON has
+    no NaN), tuples -> lists, keys -> str, paths -> str, NumPy / JAX scalars -> Python numbers."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, pathlib.Path):
+        return str(x)
+    if hasattr(x, "item") and callable(x.item) and getattr(x, "ndim", 1) == 0:
+        return json_safe(x.item())
+    return x

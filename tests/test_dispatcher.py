@@ -35,12 +35,12 @@ def test_drop_noise_passes_everything_else_through_chunked_writes():
 
 
 def test_os_errors_name_their_path(tmp_path):
-    from tests.data.test_bad_input import _file_size_limit  # noqa: F401 (same helper as the data tests)
+    from tests.data.test_bad_input import file_size_limit  # noqa: F401 (same helper as the data tests)
 
     from gait_mjx.io_atomic import write_text
 
     assert describe(OSError(28, "No space left on device", "/runs/a/config.json")) == "/runs/a/config.json: No space left on device"
     target = tmp_path / "big.txt"
-    with pytest.raises(OSError) as e, _file_size_limit(1000):
+    with pytest.raises(OSError) as e, file_size_limit(1000):
         write_text(target, "x" * 5000)
     assert str(target) in describe(e.value) and not target.exists()

@@ -8,6 +8,10 @@
 All arrays are over the actuated joints (hip_r, knee_r, hip_l, knee_l[, ankle_r, ankle_l]); angles in
 rad, rates in rad/s, torques in N*m. ``residual_scale = 0`` gives the plain PD baseline.
 
+Each law is written once for both engines: ``xp`` is ``jax.numpy`` (the MJX env, the default) or ``numpy``
+(the MuJoCo C twin, ``gait_mjx.envs.mujoco_c``), as in ``gait_mjx.envs.rig``. The gains and limits are
+per walker (``WalkerSys.kp``, ``kd``, ``torque_limit_nm``), filled from :meth:`ControlConfig.gains`.
+
 Gravity compensation (``leg_gravity_torque``) is computed from the MJX state itself: for each actuated
 joint, the torque that holds the joint's distal subtree (e.g. thigh + shank + foot for a hip) against
 gravity, about the joint axis, as if the joint's parent were fixed. For a swing leg that is exactly the
@@ -19,6 +23,7 @@ mass scale without extra parameters.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -83,29 +88,21 @@ class ControlConfig:
         return f(kp), f(kd), f(lim)
 
 
-def pd_torque(q: jax.Array, dq: jax.Array, q_ref: jax.Array, dq_ref: jax.Array, kp: jax.Array, kd: jax.Array) -> jax.Array:
-    """Kp * (q_ref - q) + Kd * (dq_ref - dq) (N*m)."""
+def pd_torque(q: Any, dq: Any, q_ref: Any, dq_ref: Any, kp: Any, kd: Any) -> Any:
+    """Kp * (q_ref - q) + Kd * (dq_ref - dq) (N*m); JAX or NumPy arrays alike."""
     return kp * (q_ref - q) + kd * (dq_ref - dq)
 
 
-def compose_torque(
-    pd: jax.Array, action: jax.Array, residual_scale: jax.Array | float, limit: jax.Array, gravity: jax.Array | None = None
-) -> jax.Array:
+def compose_torque(pd: Any, action: Any, residual_scale: Any, limit: Any, gravity: Any | None = None, xp: Any = jnp) -> Any:
     """PD (+ gravity) + residual_scale * clip(action, -1, 1), clipped to +-limit (N*m)."""
-    tau = pd + residual_scale * jnp.clip(action, -1.0, 1.0)
+    tau = pd + residual_scale * xp.clip(action, -1.0, 1.0)
     if gravity is not None:
         tau = tau + gravity
-    return jnp.clip(tau, -limit, limit)
+    return xp.clip(tau, -limit, limit)
 
 
-def leg_gravity_torque(
-    subtree_com: jax.Array,
-    subtree_mass: jax.Array,
-    anchor: jax.Array,
-    axis: jax.Array,
-    gravity: jax.Array,
-) -> jax.Array:
+def leg_gravity_torque(subtree_com: Any, subtree_mass: Any, anchor: Any, axis: Any, gravity: Any, xp: Any = jnp) -> Any:
     """Torque (N*m) about ``axis`` through ``anchor`` that holds a subtree of mass ``subtree_mass`` at
     ``subtree_com`` against ``gravity`` (m/s^2 vector). Arrays: [n, 3], [n], [n, 3], [n, 3], [3]."""
-    moment = jnp.cross(subtree_com - anchor, subtree_mass[:, None] * gravity[None, :])
-    return -jnp.sum(moment * axis, axis=-1)
+    moment = xp.cross(subtree_com - anchor, subtree_mass[:, None] * gravity[None, :])
+    return -xp.sum(moment * axis, axis=-1)

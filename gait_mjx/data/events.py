@@ -3,7 +3,7 @@
 * ``labelled``: the file's events (C3D EVENT group: 'Foot Strike'/'Foot Off', context Right/Left).
 * ``force_plate_events``: a contact is |Fz| above ``fz_threshold_n`` (default 20 N) on a plate; its strike and
   off are the 0 N crossings of the loading and unloading ramps, extrapolated sub-sample from Fz just
-  inside the contact (``_edge_time``: line and parabola, see there), unless the contact touches the
+  inside the contact (``edge_time``: line and parabola, see there), unless the contact touches the
   start/end of the recording (then that event is not observed). The foot is the one whose heel-toe
   midpoint stays inside the plate's outline for most of the contact (or the lower foot, without plate
   corners). Only feet that land on a plate get force-plate events.
@@ -37,7 +37,7 @@ class EventConfig:
     source: str = "auto"  # auto | labelled | force_plate | kinematic | detected
     fz_threshold_n: float = 20.0
     min_contact_s: float = 0.1
-    # force-plate edge refinement (``_edge_time``): the loading/unloading ramp of Fz extrapolated to 0 N
+    # force-plate edge refinement (``edge_time``): the loading/unloading ramp of Fz extrapolated to 0 N
     # (sub-sample) by a line through its first/last ``fp_fit_linear_n`` N and a parabola through its
     # first/last ``fp_fit_n`` N; at most ``fp_max_extrapolation_s`` outside the contact
     fp_refine: bool = True
@@ -66,7 +66,7 @@ def labelled_events(ms: MarkerSet) -> list[GaitEvent]:
     return sorted(ms.events, key=lambda e: e.time_s)
 
 
-def _edge_time(f: np.ndarray, i: int, kind: str, cfg: EventConfig, ar: float) -> float:
+def edge_time(f: np.ndarray, i: int, kind: str, cfg: EventConfig, ar: float) -> float:
     """Sub-sample time (in samples) at which the loading (strike) or unloading (off) ramp of ``f`` (|Fz| minus
     its unloaded level) reaches 0 N, from the contact's first (strike) / last (off) sample ``i``.
 
@@ -112,7 +112,7 @@ def _edge_time(f: np.ndarray, i: int, kind: str, cfg: EventConfig, ar: float) ->
 
 def force_plate_events(ms: MarkerSet, kin: Kinematics, cfg: EventConfig = EventConfig()) -> list[GaitEvent]:
     """Module doc. With ``cfg.fp_refine`` the strike/off times are the 0 N crossings extrapolated from the
-    loading/unloading ramp (``_edge_time``), which undoes the shared files' 50 N dead band; without, the
+    loading/unloading ramp (``edge_time``), which undoes the shared files' 50 N dead band; without, the
     first/last sample above ``fz_threshold_n``."""
     if not ms.force_plates or ms.analog_rate_hz is None:
         return []
@@ -140,10 +140,10 @@ def force_plate_events(ms: MarkerSet, kin: Kinematics, cfg: EventConfig = EventC
             if side is None:
                 continue
             if a > 0:
-                t = _edge_time(fz - base, a, "strike", cfg, ar) if cfg.fp_refine else float(a)
+                t = edge_time(fz - base, a, "strike", cfg, ar) if cfg.fp_refine else float(a)
                 out.append(GaitEvent("strike", side, max(t, 0.0) / ar, "force_plate"))
             if b < fz.size:
-                t = _edge_time(fz - base, b - 1, "off", cfg, ar) if cfg.fp_refine else float(b - 1)
+                t = edge_time(fz - base, b - 1, "off", cfg, ar) if cfg.fp_refine else float(b - 1)
                 out.append(GaitEvent("off", side, min(t, fz.size - 1.0) / ar, "force_plate"))
     return sorted(out, key=lambda e: e.time_s)
 

@@ -54,14 +54,14 @@ def _gains(kp, kd) -> tuple[np.ndarray, np.ndarray]:
 
 def lyapunov(p: tl.TwoLinkParams, q, dq, q_d, kp) -> jax.Array:
     """V = 1/2 dq^T M(q) dq + 1/2 e^T Kp e with e = q_d - q (regulation: de = -dq), [...] in J."""
-    q, dq, q_d = tl._vecs(q=q, dq=dq, q_d=q_d)
+    q, dq, q_d = tl.joint_vectors(q=q, dq=dq, q_d=q_d)
     e = q_d - q
     return tl.kinetic_energy(p, q, dq) + 0.5 * jnp.sum(jnp.asarray(kp) * e**2, axis=-1)
 
 
 def lyapunov_paper(p: tl.TwoLinkParams, q, dq, kd) -> jax.Array:
     """The method's Eq. 23 as printed: 1/2 de^T M de + 1/2 de^T Kd de (regulation: de = -dq)."""
-    q, dq = tl._vecs(q=q, dq=dq)
+    q, dq = tl.joint_vectors(q=q, dq=dq)
     return tl.kinetic_energy(p, q, dq) + 0.5 * jnp.sum(jnp.asarray(kd) * dq**2, axis=-1)
 
 

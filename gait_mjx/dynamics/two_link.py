@@ -194,7 +194,8 @@ def _vec(x, name: str) -> jax.Array:
     return x
 
 
-def _vecs(**arrays) -> list[jax.Array]:
+def joint_vectors(**arrays) -> list[jax.Array]:
+    """The named [..., 2] joint arrays as JAX arrays of one broadcastable batch shape (ValueError names them)."""
     out = [_vec(v, k) for k, v in arrays.items()]
     try:
         np.broadcast_shapes(*(a.shape for a in out))
@@ -228,7 +229,7 @@ def mass_matrix(p: TwoLinkParams, q) -> jax.Array:
 
 def coriolis_matrix(p: TwoLinkParams, q, dq) -> jax.Array:
     """C(q, dq) [..., 2, 2] from the Christoffel symbols of M (so dM/dt - 2C is skew-symmetric)."""
-    q, dq = _vecs(q=q, dq=dq)
+    q, dq = joint_vectors(q=q, dq=dq)
     _, _, d = _coefs(p)
     h = d * jnp.sin(q[..., 1])
     dq1, dq2 = dq[..., 0], dq[..., 1]
@@ -257,7 +258,7 @@ def friction(p: TwoLinkParams, dq) -> jax.Array:
 
 def bias(p: TwoLinkParams, q, dq, include_friction: bool = False) -> jax.Array:
     """C(q, dq) dq + G(q) [+ Fv dq] [..., 2] (N*m); equals MuJoCo's ``qfrc_bias`` (without friction)."""
-    q, dq = _vecs(q=q, dq=dq)
+    q, dq = joint_vectors(q=q, dq=dq)
     out = jnp.einsum("...ij,...j->...i", coriolis_matrix(p, q, dq), dq) + gravity(p, q)
     if include_friction:
         out = out + friction(p, dq)
@@ -266,13 +267,13 @@ def bias(p: TwoLinkParams, q, dq, include_friction: bool = False) -> jax.Array:
 
 def inverse_dynamics(p: TwoLinkParams, q, dq, ddq, include_friction: bool = True) -> jax.Array:
     """tau = M ddq + C dq + G (+ Fv dq) [..., 2] (N*m): the joint torques that produce ``ddq``."""
-    q, dq, ddq = _vecs(q=q, dq=dq, ddq=ddq)
+    q, dq, ddq = joint_vectors(q=q, dq=dq, ddq=ddq)
     return jnp.einsum("...ij,...j->...i", mass_matrix(p, q), ddq) + bias(p, q, dq, include_friction)
 
 
 def forward_dynamics(p: TwoLinkParams, q, dq, tau, include_friction: bool = True) -> jax.Array:
     """ddq = M^-1 (tau - C dq - G - Fv dq) [..., 2] (rad/s^2), by the closed-form 2x2 inverse."""
-    q, dq, tau = _vecs(q=q, dq=dq, tau=tau)
+    q, dq, tau = joint_vectors(q=q, dq=dq, tau=tau)
     m = mass_matrix(p, q)
     rhs = tau - bias(p, q, dq, include_friction)
     det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
@@ -283,7 +284,7 @@ def forward_dynamics(p: TwoLinkParams, q, dq, tau, include_friction: bool = True
 
 def kinetic_energy(p: TwoLinkParams, q, dq) -> jax.Array:
     """T = 1/2 dq^T M(q) dq [...] (J), translational and rotational energy of both links."""
-    q, dq = _vecs(q=q, dq=dq)
+    q, dq = joint_vectors(q=q, dq=dq)
     return 0.5 * jnp.einsum("...i,...ij,...j->...", dq, mass_matrix(p, q), dq)
 
 
@@ -339,7 +340,7 @@ def _potential_from_kinematics(p: TwoLinkParams, q):
 
 def lagrangian(p: TwoLinkParams, q, dq) -> jax.Array:
     """L = T - U [...] (J), built from the link kinematics (the autodiff path's starting point)."""
-    q, dq = _vecs(q=q, dq=dq)
+    q, dq = joint_vectors(q=q, dq=dq)
     f = jnp.vectorize(lambda a, b: _kinetic_from_kinematics(p, a, b) - _potential_from_kinematics(p, a), signature="(n),(n)->()")
     return f(q, dq)
 
@@ -388,13 +389,13 @@ def gravity_autodiff(p: TwoLinkParams, q) -> jax.Array:
 
 def coriolis_matrix_autodiff(p: TwoLinkParams, q, dq) -> jax.Array:
     """C(q, dq) from the Christoffel symbols of the autodiff M (jax.jacfwd), [..., 2, 2]."""
-    q, dq = _vecs(q=q, dq=dq)
+    q, dq = joint_vectors(q=q, dq=dq)
     return jnp.vectorize(lambda x, v: _c_ad(p, x, v), signature="(n),(n)->(n,n)")(q, dq)
 
 
 def inverse_dynamics_autodiff(p: TwoLinkParams, q, dq, ddq, include_friction: bool = True) -> jax.Array:
     """tau = d/dt dL/d(dq) - dL/dq (+ Fv dq), evaluated by differentiating L directly, [..., 2]."""
-    q, dq, ddq = _vecs(q=q, dq=dq, ddq=ddq)
+    q, dq, ddq = joint_vectors(q=q, dq=dq, ddq=ddq)
     tau = jnp.vectorize(lambda x, v, a: _id_ad(p, x, v, a), signature="(n),(n),(n)->(n)")(q, dq, ddq)
     if include_friction:
         tau = tau + friction(p, dq)
@@ -407,7 +408,7 @@ def inverse_dynamics_autodiff(p: TwoLinkParams, q, dq, ddq, include_friction: bo
 
 def paper_kinetic_energy(p: TwoLinkParams, q, dq) -> jax.Array:
     """The method's Eq. 7 as printed (uses only m1, m2, l1, l2; no rotational inertia)."""
-    q, dq = _vecs(q=q, dq=dq)
+    q, dq = joint_vectors(q=q, dq=dq)
     dq1, dq2 = dq[..., 0], dq[..., 1]
     return (
         0.5 * p.m2 * (p.l1 * dq1) ** 2

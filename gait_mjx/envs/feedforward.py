@@ -48,7 +48,7 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
     zero = np.zeros(n_act)
-    hk = np.asarray(env.tracked_qpos_index)
+    hk = env.layout.tracked_qpos
     for it in range(iterations + 1):
         w = CWalker(env, combination)
         w.set_state(start_state)
@@ -60,7 +60,7 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
             if t >= skip:
                 phases.append(phase0)
                 taus.append(tau)
-                errs.append(w.data.qpos[hk] - w.reference_q()[np.asarray(env.tracked_reference_index)])
+                errs.append(w.data.qpos[hk] - w.reference_q()[env.layout.tracked_ref])
         e = np.asarray(errs)
         ok = np.all(np.isfinite(e)) and w.data.qpos[1] > 0.5 * float(env.combination_sys(combination).leg_length_m)
         rm = np.sqrt(np.mean(e**2, axis=0)) if ok else np.full(4, np.inf)

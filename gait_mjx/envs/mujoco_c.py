@@ -2,10 +2,12 @@
 
 ``CWalker(env, combination=0)`` holds the ``MjModel`` that ``WalkerEnv`` built for one subject x
 mass-scale combination (identical options: timestep, solver, iterations, contacts), an ``MjData``, and
-the env's control law in NumPy, so that
+the env's control law in NumPy (the NumPy twins of ``gait_mjx.control.pd``, ``gait_mjx.envs.rig`` and
+``gait_mjx.data.fourier``, on the combination's ``WalkerSys`` gains and limits and the env's ``layout``), so that
 
 * ``set_state(state)`` copies an (unbatched) MJX env state (qpos, qvel, body-weight support force);
 * ``step_torque(tau)`` advances one physics step with the actuator torques ``tau`` (N*m);
+* ``torque(phase, action)`` is the env's law at the current state;
 * ``control_step(action)`` advances one control step exactly as ``WalkerEnv.step`` does (PD on the
   reference at each physics sub-step, + residual_scale * action, clipped), returning the last torque;
 * ``rollout_torques(tau[T, n_act])`` open-loop physics steps, returning qpos/qvel after each step.
@@ -24,10 +26,9 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval_np
 from gait_mjx.envs.walker_env import WalkerEnv
-
-
 
 
 class CWalker:
@@ -41,9 +42,9 @@ class CWalker:
         subj, _ = env.combinations[self.combination]
         ref = env.subjects[subj]
         self._coeffs = np.asarray(ref.joint_coeffs, np.float64)
-        self._stride = float(ref.stride_time_s)
-        self._kp, self._kd, self._lim = (np.asarray(x, np.float64) for x in (env._kp, env._kd, env._limit))
+        self.stride_time_s = float(ref.stride_time_s)
         self._sys = jax.tree_util.tree_map(np.asarray, env.combination_sys(self.combination))
+        self._kp, self._kd, self._lim = (np.asarray(x, np.float64) for x in (self._sys.kp, self._sys.kd, self._sys.torque_limit_nm))
         self._ff = np.asarray(self._sys.ff_coeffs, np.float64) if env.uses_feedforward else None
         self.phase = 0.0
 
@@ -69,9 +70,8 @@ class CWalker:
     def apply_rig(self) -> None:
         """Write the rig's forces of this physics step (the env's ``apply_rig``, in NumPy)."""
         env, d = self.env, self.data
-        sup = env.config.support
-        if sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0:
-            d.xfrc_applied[env.pelvis_body, 4] = env.harness_torque(d.qpos, d.qvel)
+        if env.uses_harness:
+            d.xfrc_applied[env.layout.pelvis_body, 4] = env.harness_torque(d.qpos, d.qvel)
         if env.uses_applied_joint_forces:
             d.qfrc_applied[:] = env.applied_joint_forces(self._sys, d.qpos, d.qvel, d.time, xp=np)
 
@@ -80,20 +80,19 @@ class CWalker:
         self.data.ctrl[:] = tau
         mujoco.mj_step(self.model, self.data)
 
-    def _pd(self, phase: float, action: np.ndarray) -> np.ndarray:
+    def torque(self, phase: float, action: np.ndarray) -> np.ndarray:
+        """The env's control law (``WalkerEnv._torque``) in NumPy at the current state, reference ``phase``."""
+        L, m, d = self.env.layout, self.model, self.data
         q, dq = fourier_eval_np(self._coeffs, phase)
-        dq = dq / self._stride
-        aq, ar = self.env._act_q, self.env._act_ref
-        tau = self._kp * (q[ar] - self.data.qpos[aq]) + self._kd * (dq[ar] - self.data.qvel[aq])
-        if self.env.config.control.gravity_compensation:
-            m, d = self.model, self.data
-            b, j = self.env._act_body, self.env._act_jnt
-            moment = np.cross(d.subtree_com[b] - d.xanchor[j], m.body_subtreemass[b][:, None] * m.opt.gravity[None, :])
-            tau = tau - np.sum(moment * d.xaxis[j], -1)
+        dq = dq / self.stride_time_s
+        pd = pd_torque(d.qpos[L.act_qpos], d.qvel[L.act_qpos], q[L.act_ref], dq[L.act_ref], self._kp, self._kd)
         if self._ff is not None:
-            tau = tau + fourier_eval_np(self._ff, phase)[0]
-        tau = tau + self.env.config.control.residual_scale_nm * np.clip(action, -1.0, 1.0)
-        return np.clip(tau, -self._lim, self._lim)
+            pd = pd + fourier_eval_np(self._ff, phase)[0]
+        grav = None
+        if self.env.config.control.gravity_compensation:
+            b, j = L.act_body, L.act_joint
+            grav = leg_gravity_torque(d.subtree_com[b], m.body_subtreemass[b], d.xanchor[j], d.xaxis[j], m.opt.gravity, xp=np)
+        return compose_torque(pd, action, self.env.config.control.residual_scale_nm, self._lim, grav, xp=np)
 
     def control_step(self, action: np.ndarray, on_physics_step: Callable[[], None] | None = None) -> np.ndarray:
         """One control step of the env's law (PD at each physics sub-step unless configured otherwise).
@@ -102,11 +101,11 @@ class CWalker:
         ``self.phase`` is still the control step's starting phase then."""
         env = self.env
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-        rate = 1.0 / self._stride
-        tau = self._pd(self.phase, action)
-        for j in range(env._substeps):
+        rate = 1.0 / self.stride_time_s
+        tau = self.torque(self.phase, action)
+        for j in range(env.substeps):
             if env.config.control.pd_at_physics_rate:
-                tau = self._pd((self.phase + j * env._phys_dt * rate) % 1.0, action)
+                tau = self.torque((self.phase + j * env.physics_dt * rate) % 1.0, action)
             self.step_torque(tau)
             if on_physics_step is not None:
                 on_physics_step()

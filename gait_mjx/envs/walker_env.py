@@ -92,16 +92,12 @@ from flax import struct
 from mujoco import mjx
 
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
-from gait_mjx.data.fourier import fourier_eval
-from gait_mjx.data.reference import JOINTS, GaitReference, ReferenceError, SubjectReference, reference_state
+from gait_mjx.data.fourier import fourier_eval, fourier_eval_np
+from gait_mjx.data.reference import GaitReference, ReferenceError, SubjectReference, reference_state
 from gait_mjx.envs import rewards as R
 from gait_mjx.envs import rig
 from gait_mjx.envs.anthropometry import body_segments
-from gait_mjx.envs.walker_model import (
-    JOINTS_QPOS_INDEX,
-    actuated_names,
-    build_model,
-)
+from gait_mjx.envs.walker_model import WalkerLayout, actuated_names, build_model, walker_layout
 
 
 from gait_mjx.envs.walker_config import (  # noqa: F401  (re-exported: the env's options live there)
@@ -118,7 +114,10 @@ from gait_mjx.envs.walker_config import (  # noqa: F401  (re-exported: the env's
 
 @struct.dataclass
 class WalkerSys:
-    """Everything per walker that brax's DomainRandomizationVmapWrapper swaps: model, reference, scales."""
+    """Everything per walker that brax's DomainRandomizationVmapWrapper swaps: model, reference, scales, gains.
+
+    The PD gains and torque limits are per walker too (all walkers of an env share the config's), so a gain
+    sweep is one more batching axis of ``kp`` / ``kd`` (``gait_mjx.evaluation.rollouts``)."""
 
     model: mjx.Model
     ref: GaitReference
@@ -128,6 +127,9 @@ class WalkerSys:
     body_mass_kg: jax.Array  # of the (scaled) model
     height_coeffs: jax.Array  # [3, 2H+1] Fourier coefficients of (hip, ankle_r, ankle_l) heights used by the reward
     ff_coeffs: jax.Array  # [n_act, 2H_ff+1] feedforward torque of the phase (N*m; gait_mjx.envs.feedforward), 0 if off
+    kp: jax.Array  # [n_act] PD stiffness (N*m/rad), actuator order
+    kd: jax.Array  # [n_act] PD damping (N*m*s/rad)
+    torque_limit_nm: jax.Array  # [n_act] symmetric torque limit (N*m)
 
 
 # Static fields of mjx.Model that may differ between subjects but are unused by this model (no height
@@ -187,7 +189,7 @@ class WalkerEnv(Env):
         self.mass_scales = mass_scales
         self._actuated = actuated_names(config.model)
         self._n_act = len(self._actuated)
-        self._kp, self._kd, self._limit = config.control.gains(config.model.ankle_driven)
+        kp, kd, limit = config.control.gains(config.model.ankle_driven)
 
         self.mj_models: list[mujoco.MjModel] = []
         self.combinations: list[tuple[int, float]] = []
@@ -201,22 +203,7 @@ class WalkerEnv(Env):
                 )
                 self.combinations.append((i, k))
                 segs.append(seg)
-        m0 = self.mj_models[0]
-        name2id = lambda t, n: int(mujoco.mj_name2id(m0, t, n))
-        self._act_q = np.array([m0.jnt_qposadr[name2id(mujoco.mjtObj.mjOBJ_JOINT, j)] for j in self._actuated])
-        self._act_jnt = np.array([name2id(mujoco.mjtObj.mjOBJ_JOINT, j) for j in self._actuated])
-        self._act_body = np.array([m0.jnt_bodyid[j] for j in self._act_jnt])
-        self._act_ref = np.array([JOINTS.index(j) for j in self._actuated])
-        self._hipknee_q = np.array([3, 4, 6, 7])
-        self._hipknee_ref = np.array([JOINTS.index(j) for j in ("hip_r", "knee_r", "hip_l", "knee_l")])
-        self._ankle_q = np.array([5, 8])
-        self._joints_q = np.array(JOINTS_QPOS_INDEX)
-        site = lambda n: name2id(mujoco.mjtObj.mjOBJ_SITE, n)
-        self._contact_sites = np.array([site(n) for n in ("heel_r", "toe_r", "heel_l", "toe_l")])
-        self._ankle_sites = np.array([site("ankle_r"), site("ankle_l")])
-        self._hip_site = site("hip")
-        self._nonfoot_sites = np.array([site("knee_r"), site("knee_l"), site("head")])
-        self._pelvis = name2id(mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+        self.layout: WalkerLayout = walker_layout(self.mj_models[0], self._actuated)
         self._radius = float(config.model.contact_radius_m)
         self._dt = float(config.sim.control_dt_s)
         self._substeps = config.sim.substeps
@@ -238,6 +225,7 @@ class WalkerEnv(Env):
                 body_mass_kg=jnp.asarray(float(self.mj_models[c].body_mass.sum()), jnp.float32),
                 height_coeffs=jnp.asarray(hcoeffs[c], jnp.float32),
                 ff_coeffs=jnp.zeros((self._n_act, 2 * config.control.feedforward_harmonics + 1), jnp.float32),
+                kp=kp, kd=kd, torque_limit_nm=limit,
             )
             for c, (i, k) in enumerate(self.combinations)
         ]
@@ -299,11 +287,20 @@ class WalkerEnv(Env):
         self.sys = self._sys_list[0]
 
     def reset_with_sys(self, sys: WalkerSys, rng: jax.Array) -> State:
-        """``reset(rng)`` of the walker ``sys`` (jit-able with ``sys`` as an argument)."""
+        """``reset(rng)`` of the walker ``sys`` (jit-able with ``sys`` as an argument; vmap it over a batch)."""
         old = self.sys
         self.sys = sys
         try:
             return self.reset(rng)
+        finally:
+            self.sys = old
+
+    def step_with_sys(self, sys: WalkerSys, state: State, action: jax.Array) -> State:
+        """``step(state, action)`` of the walker ``sys`` (as ``reset_with_sys``)."""
+        old = self.sys
+        self.sys = sys
+        try:
+            return self.step(state, action)
         finally:
             self.sys = old
 
@@ -316,21 +313,20 @@ class WalkerEnv(Env):
         d = mujoco.MjData(m)
         s = self.subjects[self.combinations[c][0]]
         coeffs = np.asarray(s.joint_coeffs, np.float64)
-        h = s.harmonics
+        L = self.layout
         phases = np.arange(n) / n
-        w = 2.0 * np.pi * np.arange(1, h + 1)
         out = []
         for p in phases:
-            q = coeffs[:, 0] + (coeffs[:, 1 : h + 1] * np.cos(w * p) + coeffs[:, h + 1 :] * np.sin(w * p)).sum(-1)
+            q = fourier_eval_np(coeffs, p)[0]
             d.qpos[:] = 0.0
-            d.qpos[self._joints_q] = q
+            d.qpos[L.joints_qpos] = q
             d.qpos[1] = m.qpos0[1]
             mujoco.mj_kinematics(m, d)
-            bottom = d.site_xpos[self._contact_sites, 2].min() - self._radius
-            hip = d.site_xpos[self._hip_site, 2] - bottom
-            ank = d.site_xpos[self._ankle_sites, 2] - bottom
+            bottom = d.site_xpos[L.contact_sites, 2].min() - self._radius
+            hip = d.site_xpos[L.hip_site, 2] - bottom
+            ank = d.site_xpos[L.ankle_sites, 2] - bottom
             out.append([hip, ank[0], ank[1]])
-        return fit_fourier(phases, np.array(out), h)
+        return fit_fourier(phases, np.array(out), s.harmonics)
 
     # ------------------------------------------------------------------ brax Env API
     @property
@@ -348,6 +344,16 @@ class WalkerEnv(Env):
     @property
     def dt(self) -> float:
         return self._dt
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return self._substeps
+
+    @property
+    def physics_dt(self) -> float:
+        """The physics time step (s)."""
+        return self._phys_dt
 
     @property
     def n_combinations(self) -> int:
@@ -381,18 +387,23 @@ class WalkerEnv(Env):
         return fn
 
     def _batched_sys(self, num_envs: int) -> tuple[WalkerSys, WalkerSys]:
-        n = len(self._sys_list)
+        return self.slot_sys(np.arange(num_envs) % len(self._sys_list), share_equal=True)
+
+    def slot_sys(self, combinations: Sequence[int], share_equal: bool = False) -> tuple[WalkerSys, WalkerSys]:
+        """The systems of ``combinations`` (one per slot, subject-major indices) stacked for ``jax.vmap``:
+        ``(sys_v, in_axes)``. ``share_equal``: a leaf equal across all the env's combinations stays one
+        unbatched copy (in_axes None, as ``randomization_fn`` lays it out); else every leaf is batched."""
         flat = [jax.tree_util.tree_flatten(s) for s in self._sys_list]
         treedef = flat[0][1]
         for _, td in flat[1:]:
             if td != treedef:
                 raise EnvConfigError("walker systems differ in structure; they cannot share one batch")
         leaves_per = list(zip(*[f[0] for f in flat]))  # per leaf: tuple over combinations
-        idx = np.arange(num_envs) % n
+        idx = np.asarray(combinations, dtype=int)
         out_leaves, axes = [], []
         for vals in leaves_per:
             arrs = [np.asarray(v) for v in vals]
-            if all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
+            if share_equal and all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
                 out_leaves.append(vals[0])
                 axes.append(None)
             else:
@@ -429,12 +440,19 @@ class WalkerEnv(Env):
         mass = sys.body_mass_kg / sys.mass_scale
         f = xp.zeros(self.mj_models[0].nv, dtype=qpos.dtype)
         fx = self.carriage_force(sys, qpos, qvel, time_s)
-        lift = rig.lifter_torque_nm(qpos[self._ankle_q], lf.stiffness_nm_per_rad_per_kg * mass, lf.rest_angle_rad, xp)
+        ankles = self.layout.ankle_qpos
+        lift = rig.lifter_torque_nm(qpos[ankles], lf.stiffness_nm_per_rad_per_kg * mass, lf.rest_angle_rad, xp)
         if xp is np:
             f[0] = fx
-            f[self._ankle_q] = lift
+            f[ankles] = lift
             return f
-        return f.at[0].set(fx).at[self._ankle_q].set(lift)
+        return f.at[0].set(fx).at[ankles].set(lift)
+
+    @property
+    def uses_harness(self) -> bool:
+        """Whether the trunk harness applies a pitch torque (``harness_torque``) at every physics step."""
+        sup = self.config.support
+        return sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0
 
     def harness_torque(self, qpos, qvel):
         """Trunk-harness pitch torque (N*m); applied as ``xfrc_applied[pelvis, 4]``."""
@@ -443,61 +461,49 @@ class WalkerEnv(Env):
 
     def apply_rig(self, sys: WalkerSys, d: mjx.Data) -> mjx.Data:
         """``d`` with the rig's forces of this physics step (harness, carriage, lifters) written in."""
-        sup = self.config.support
-        if sup.pitch_stiffness_nm_per_rad > 0 or sup.pitch_damping_nms_per_rad > 0:
-            d = d.replace(xfrc_applied=d.xfrc_applied.at[self._pelvis, 4].set(self.harness_torque(d.qpos, d.qvel)))
+        if self.uses_harness:
+            d = d.replace(xfrc_applied=d.xfrc_applied.at[self.layout.pelvis_body, 4].set(self.harness_torque(d.qpos, d.qvel)))
         if self.uses_applied_joint_forces:
             d = d.replace(qfrc_applied=self.applied_joint_forces(sys, d.qpos, d.qvel, d.time))
         return d
 
-    @property
-    def pelvis_body(self) -> int:
-        return int(self._pelvis)
-
-    @property
-    def tracked_qpos_index(self) -> tuple[int, ...]:
-        """qpos indices of hip_r, knee_r, hip_l, knee_l (the tracked joints)."""
-        return tuple(int(i) for i in self._hipknee_q)
-
-    @property
-    def tracked_reference_index(self) -> tuple[int, ...]:
-        """Their indices in the reference's JOINTS order."""
-        return tuple(int(i) for i in self._hipknee_ref)
-
     # ------------------------------------------------------------------ helpers
     def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array) -> jax.Array:
+        """The control law (gait_mjx.control.pd; its NumPy twin runs in gait_mjx.envs.mujoco_c.CWalker.torque)."""
+        L = self.layout
         rs = reference_state(sys.ref, phase)
-        q = d.qpos[self._act_q]
-        dq = d.qvel[self._act_q]
-        pd = pd_torque(q, dq, rs.q[self._act_ref], rs.dq[self._act_ref], self._kp, self._kd)
+        q = d.qpos[L.act_qpos]
+        dq = d.qvel[L.act_qpos]
+        pd = pd_torque(q, dq, rs.q[L.act_ref], rs.dq[L.act_ref], sys.kp, sys.kd)
         if self.uses_feedforward:
             pd = pd + fourier_eval(sys.ff_coeffs, phase)[0]
         grav = None
         if self.config.control.gravity_compensation:
             m = sys.model
             grav = leg_gravity_torque(
-                d.subtree_com[self._act_body], m.body_subtreemass[self._act_body],
-                d.xanchor[self._act_jnt], d.xaxis[self._act_jnt], m.opt.gravity,
+                d.subtree_com[L.act_body], m.body_subtreemass[L.act_body],
+                d.xanchor[L.act_joint], d.xaxis[L.act_joint], m.opt.gravity,
             )
-        return compose_torque(pd, action, self.config.control.residual_scale_nm, self._limit, grav)
+        return compose_torque(pd, action, self.config.control.residual_scale_nm, sys.torque_limit_nm, grav)
 
     def _foot_contact(self, d: mjx.Data) -> jax.Array:
-        z = d.site_xpos[self._contact_sites, 2] - self._radius
+        z = d.site_xpos[self.layout.contact_sites, 2] - self._radius
         c = (z < 0.005).astype(jnp.float32)
         return jnp.stack([jnp.maximum(c[0], c[1]), jnp.maximum(c[2], c[3])])
 
     def _obs(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, prev_action: jax.Array) -> jax.Array:
+        L = self.layout
         rs = reference_state(sys.ref, phase)
         qpos, qvel = d.qpos, d.qvel
         ang = 2.0 * jnp.pi * phase
         obs = jnp.concatenate([
-            qpos[self._hipknee_q],
-            0.1 * qvel[self._hipknee_q],
-            qpos[self._ankle_q],
-            0.1 * qvel[self._ankle_q],
+            qpos[L.tracked_qpos],
+            0.1 * qvel[L.tracked_qpos],
+            qpos[L.ankle_qpos],
+            0.1 * qvel[L.ankle_qpos],
             jnp.stack([jnp.sin(ang), jnp.cos(ang)]),
-            rs.q[self._hipknee_ref],
-            0.1 * rs.dq[self._hipknee_ref],
+            rs.q[L.tracked_ref],
+            0.1 * rs.dq[L.tracked_ref],
             jnp.stack([qpos[2], 0.1 * qvel[2]]),
             jnp.stack([qpos[1] / sys.leg_length_m]),
             qvel[0:2],
@@ -511,7 +517,7 @@ class WalkerEnv(Env):
         t = self.config.termination
         low_hip = d.qpos[1] < t.min_hip_height_frac * sys.leg_length_m
         tilted = jnp.abs(d.qpos[2]) > t.max_trunk_pitch_rad
-        body_down = jnp.min(d.site_xpos[self._nonfoot_sites, 2]) < t.min_body_height_m
+        body_down = jnp.min(d.site_xpos[self.layout.nonfoot_sites, 2]) < t.min_body_height_m
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         return low_hip | tilted | body_down | ~finite
 
@@ -531,12 +537,13 @@ class WalkerEnv(Env):
         noise_dq = jax.random.uniform(k_dq, (7,), jnp.float32, -1.0, 1.0) * cfg.reset.noise_dq_radps
         qj = rs.q + noise_q
         dqj = rs.dq + noise_dq
-        qpos = jnp.zeros(nq, jnp.float32).at[self._joints_q].set(qj).at[1].set(sys.leg_length_m)
+        L = self.layout
+        qpos = jnp.zeros(nq, jnp.float32).at[L.joints_qpos].set(qj).at[1].set(sys.leg_length_m)
         d = mjx.make_data(m)
-        qvel = jnp.zeros(nq, jnp.float32).at[self._joints_q].set(dqj)
+        qvel = jnp.zeros(nq, jnp.float32).at[L.joints_qpos].set(dqj)
 
         def contact_points(qp):
-            return mjx.kinematics(m, d.replace(qpos=qp)).site_xpos[self._contact_sites]
+            return mjx.kinematics(m, d.replace(qpos=qp)).site_xpos[L.contact_sites]
 
         pts, vel = jax.jvp(contact_points, (qpos,), (qvel,))
         lowest = jnp.argmin(pts[:, 2])
@@ -547,7 +554,7 @@ class WalkerEnv(Env):
         else:
             qvel = qvel.at[0].set(sys.ref.speed_mps).at[1].set(rs.dheights[0])
         force = cfg.support.fraction * sys.body_mass_kg * (-m.opt.gravity[2])
-        xfrc = jnp.zeros((self.mj_models[0].nbody, 6), jnp.float32).at[self._pelvis, 2].set(force)
+        xfrc = jnp.zeros((self.mj_models[0].nbody, 6), jnp.float32).at[L.pelvis_body, 2].set(force)
         d = d.replace(qpos=qpos, qvel=qvel, xfrc_applied=xfrc, ctrl=jnp.zeros(self.mj_models[0].nu, jnp.float32))
         d = mjx.forward(m, d)
         prev_action = jnp.zeros(self._n_act, jnp.float32)
@@ -597,16 +604,17 @@ class WalkerEnv(Env):
         z_ref, _, _ = fourier_eval(sys.height_coeffs, phase)
         done = self._fallen(sys, d).astype(jnp.float32)
 
-        ankle_z = d.site_xpos[self._ankle_sites, 2]
+        L = self.layout
+        ankle_z = d.site_xpos[L.ankle_sites, 2]
         raw = {
             "r_speed": R.r_speed(d.qvel[0], sys.ref.speed_mps, cfg.reward.speed_sigma_mps),
             "p_trunk": R.p_trunk(d.qpos[2]),
             "r_survival": R.r_survival(done),
             "p_zhip": R.p_zhip(d.qpos[1], z_ref[0]),
             "p_za": R.p_za(ankle_z, z_ref[1:3]),
-            "p_pd": R.p_pd(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref]),
+            "p_pd": R.p_pd(d.qpos[L.tracked_qpos], rs.q[L.tracked_ref]),
             "p_effort": jnp.sum(tau_sq) / self._substeps,  # Eq. 28 over the control step (mean tau^2)
-            "r_track": R.r_track(d.qpos[self._hipknee_q], rs.q[self._hipknee_ref], cfg.reward.track_sigma_rad),
+            "r_track": R.r_track(d.qpos[L.tracked_qpos], rs.q[L.tracked_ref], cfg.reward.track_sigma_rad),
             "p_smooth": R.p_smooth(action, state.info["prev_action"]),
             "p_residual": R.p_residual(action),
             # 0 on an episode's first step: reset's torque is exactly zero (no previous control step)
@@ -631,14 +639,14 @@ def walker_signals(env: WalkerEnv, state: State) -> dict[str, jax.Array]:
     """Per-walker diagnostics of an unbatched ``state`` (vmap for batches); units in the keys' names."""
     d = state.pipeline_state
     return {
-        "q": d.qpos[env._joints_q],
-        "dq": d.qvel[env._joints_q],
+        "q": d.qpos[env.layout.joints_qpos],
+        "dq": d.qvel[env.layout.joints_qpos],
         "q_ref": state.info["q_ref"],
         "dq_ref": state.info["dq_ref"],
         "torque_nm": state.info["torque"],
         "foot_contact": env._foot_contact(d),
         "hip_height_m": d.qpos[1],
-        "ankle_heights_m": d.site_xpos[env._ankle_sites, 2],
+        "ankle_heights_m": d.site_xpos[env.layout.ankle_sites, 2],
         "forward_velocity_mps": d.qvel[0],
         "carriage_force_n": state.info["carriage_force"],
         "phase": state.info["phase"],

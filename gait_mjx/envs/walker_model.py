@@ -42,16 +42,18 @@ import mujoco
 import numpy as np
 
 from gait_mjx.config import NON_NEGATIVE, POSITIVE, check_numbers
+from gait_mjx.data.reference import JOINTS
 from gait_mjx.envs.anthropometry import BodySegments, Segment
 
 ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
 LEG_JOINTS = ("hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l")
 QPOS_NAMES = ROOT_JOINTS + LEG_JOINTS
-# qpos index of each team JOINTS entry (hip_r, knee_r, ankle_r, hip_l, knee_l, ankle_l, trunk)
-JOINTS_QPOS_INDEX = (3, 4, 5, 6, 7, 8, 2)
 ACTUATED = ("hip_r", "knee_r", "hip_l", "knee_l")
 ACTUATED_WITH_ANKLES = ACTUATED + ("ankle_r", "ankle_l")
 SITES = ("hip", "head", "knee_r", "knee_l", "ankle_r", "ankle_l", "heel_r", "heel_l", "toe_r", "toe_l")
+TRACKED = ("hip_r", "knee_r", "hip_l", "knee_l")  # the joints whose tracking the reward and the metrics score
+CONTACT_SITES = ("heel_r", "toe_r", "heel_l", "toe_l")  # sphere centres
+NONFOOT_SITES = ("knee_r", "knee_l", "head")  # a fall: one of these at the ground
 
 
 class WalkerModelError(ValueError):
@@ -290,3 +292,60 @@ def qpos_index(model: mujoco.MjModel, joint: str) -> int:
 
 def site_ids(model: mujoco.MjModel) -> dict[str, int]:
     return {s: int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s)) for s in SITES}
+
+
+def _index(values) -> np.ndarray:
+    a = np.array([int(v) for v in values])
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WalkerLayout:
+    """Where things are in every walker model (the same for all subjects and mass scales), from names.
+
+    Index arrays are read-only NumPy int arrays (they index MJX and MuJoCo C arrays alike). Every joint of
+    the walker has one degree of freedom, so a joint's qpos index is also its qvel index.
+    """
+
+    actuated: tuple[str, ...]  # actuator order (hip_r, knee_r, hip_l, knee_l[, ankle_r, ankle_l])
+    act_qpos: np.ndarray  # [n_act] qpos (= qvel) index of each actuated joint
+    act_joint: np.ndarray  # [n_act] joint id
+    act_body: np.ndarray  # [n_act] body id of the joint's (distal) body
+    act_ref: np.ndarray  # [n_act] index in the reference's JOINTS order
+    tracked_qpos: np.ndarray  # [4] qpos index of TRACKED
+    tracked_ref: np.ndarray  # [4] their JOINTS index
+    ankle_qpos: np.ndarray  # [2] qpos index of ankle_r, ankle_l
+    joints_qpos: np.ndarray  # [7] qpos index of each JOINTS entry (hip_r .. ankle_l, trunk = root_pitch)
+    contact_sites: np.ndarray  # [4] site ids of CONTACT_SITES
+    ankle_sites: np.ndarray  # [2] site ids of ankle_r, ankle_l
+    nonfoot_sites: np.ndarray  # [3] site ids of NONFOOT_SITES
+    hip_site: int
+    pelvis_body: int
+
+
+def walker_layout(model: mujoco.MjModel, actuated: Sequence[str] = ACTUATED) -> WalkerLayout:
+    """The :class:`WalkerLayout` of a walker ``model`` (one built by :func:`build_model`)."""
+    obj = mujoco.mjtObj
+    jid = lambda n: int(mujoco.mj_name2id(model, obj.mjOBJ_JOINT, n))  # noqa: E731
+    sid = lambda n: int(mujoco.mj_name2id(model, obj.mjOBJ_SITE, n))  # noqa: E731
+    if not np.array_equal(model.jnt_qposadr, model.jnt_dofadr):
+        raise WalkerModelError("walker layout: a joint with more than one degree of freedom (qpos and qvel indices differ)")
+    qpos = lambda n: int(model.jnt_qposadr[jid(n)])  # noqa: E731
+    joint_names = tuple("root_pitch" if j == "trunk" else j for j in JOINTS)
+    return WalkerLayout(
+        actuated=tuple(actuated),
+        act_qpos=_index(qpos(j) for j in actuated),
+        act_joint=_index(jid(j) for j in actuated),
+        act_body=_index(model.jnt_bodyid[jid(j)] for j in actuated),
+        act_ref=_index(JOINTS.index(j) for j in actuated),
+        tracked_qpos=_index(qpos(j) for j in TRACKED),
+        tracked_ref=_index(JOINTS.index(j) for j in TRACKED),
+        ankle_qpos=_index(qpos(j) for j in ("ankle_r", "ankle_l")),
+        joints_qpos=_index(qpos(j) for j in joint_names),
+        contact_sites=_index(sid(n) for n in CONTACT_SITES),
+        ankle_sites=_index(sid(n) for n in ("ankle_r", "ankle_l")),
+        nonfoot_sites=_index(sid(n) for n in NONFOOT_SITES),
+        hip_site=sid("hip"),
+        pelvis_body=int(mujoco.mj_name2id(model, obj.mjOBJ_BODY, "pelvis")),
+    )

@@ -127,9 +127,7 @@ def _eval(args) -> int:
 
 
 def _print_summary(results) -> None:
-    from gait_mjx.evaluation.report import _ms, _pct
-
-    from gait_mjx.evaluation.report import _f
+    from gait_mjx.evaluation.report import fmt_mean_sd, fmt_num, fmt_pct
 
     print("RMSE over the kept stable cycles (mean ± sd over cycles); 'record' = over the whole usable record")
     print("subject    controller  cycles  hip RMSE (rad)     knee RMSE (rad)    record hip/knee   walked  fell  reduction hip/knee")
@@ -140,9 +138,9 @@ def _print_summary(results) -> None:
             rec = m.get("record") or {}
             rr = rec.get("rmse_rad") or {}
             red = e["comparison"]["rmse_reduction_pct"] if ctrl == "policy" else {}
-            print(f"{sid:10s} {ctrl:10s}  {m['cycles']['kept']:6d}  {_ms(r.get('hip'), 4):17s}  {_ms(r.get('knee'), 4):17s}  "
-                  f"{_f(rr.get('hip'), 3):>6s}/{_f(rr.get('knee'), 3):6s}   {_f(rec.get('duration_s'), 1):>5s}s  {'yes' if m['fell'] else 'no ':4s}"
-                  + (f"  {_pct(red.get('hip'))} / {_pct(red.get('knee'))}" if red else ""))
+            print(f"{sid:10s} {ctrl:10s}  {m['cycles']['kept']:6d}  {fmt_mean_sd(r.get('hip'), 4):17s}  {fmt_mean_sd(r.get('knee'), 4):17s}  "
+                  f"{fmt_num(rr.get('hip'), 3):>6s}/{fmt_num(rr.get('knee'), 3):6s}   {fmt_num(rec.get('duration_s'), 1):>5s}s  {'yes' if m['fell'] else 'no ':4s}"
+                  + (f"  {fmt_pct(red.get('hip'))} / {fmt_pct(red.get('knee'))}" if red else ""))
 
 
 def _sweep(args) -> int:

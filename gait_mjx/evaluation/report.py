@@ -23,12 +23,14 @@ import pathlib
 from typing import Any, Mapping
 
 from gait_mjx.evaluation.metrics import METHOD, TRACKED
+from gait_mjx.io_atomic import json_safe
 
 FORMAT = "gait_mjx.eval/1"
 JOINT_KEYS = ("hip", "knee") + TRACKED
 
 
-def _f(x: Any, nd: int = 3) -> str:
+def fmt_num(x: Any, nd: int = 3) -> str:
+    """A number with ``nd`` decimals for a table; None / NaN -> "–", +inf -> "∞"."""
     if x is None:
         return "–"
     if isinstance(x, float) and not math.isfinite(x):
@@ -36,13 +38,15 @@ def _f(x: Any, nd: int = 3) -> str:
     return f"{x:.{nd}f}"
 
 
-def _ms(v: Any, nd: int = 3) -> str:
+def fmt_mean_sd(v: Any, nd: int = 3) -> str:
+    """A ``[mean, sd]`` pair as "mean ± sd"; empty / None -> "–"."""
     if not v:
         return "–"
-    return f"{_f(v[0], nd)} ± {_f(v[1], nd)}"
+    return f"{fmt_num(v[0], nd)} ± {fmt_num(v[1], nd)}"
 
 
-def _pct(x: Any) -> str:
+def fmt_pct(x: Any) -> str:
+    """A signed percentage ("+12.3 %"); None -> "–"."""
     return "–" if x is None else f"{x:+.1f} %"
 
 
@@ -111,34 +115,34 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     for j in ("hip", "knee"):
         mm, ms = METHOD["rmse_rad"][j]
         L.append(f"| {j} RMSE (rad), mean ± sd over subjects | {mm:.3f} ± {ms:.3f} | "
-                 f"{_ms((ov.get('policy') or {}).get('rmse_rad', {}).get(j), 4)}{_n('policy')} | "
-                 f"{_ms((ov.get('pd') or {}).get('rmse_rad', {}).get(j), 4)}{_n('pd')} |")
+                 f"{fmt_mean_sd((ov.get('policy') or {}).get('rmse_rad', {}).get(j), 4)}{_n('policy')} | "
+                 f"{fmt_mean_sd((ov.get('pd') or {}).get('rmse_rad', {}).get(j), 4)}{_n('pd')} |")
     for j in ("hip", "knee"):
         red = (ov.get("reduction_pct") or {}).get(j)
         pb = (ov.get("policy_better") or {}).get(j) or {}
         better = f" (lower in {pb['subjects']} of {pb['of']} subjects)" if pb.get("of") else ""
-        L.append(f"| {j} RMSE reduction vs PD | ≈ {METHOD['reduction_vs_pd_pct']:.0f} %, every subject | {_pct(red)}{better} | (baseline) |")
+        L.append(f"| {j} RMSE reduction vs PD | ≈ {METHOD['reduction_vs_pd_pct']:.0f} %, every subject | {fmt_pct(red)}{better} | (baseline) |")
     for j in ("hip", "knee"):
         lo, hi = METHOD["torque_range_nm"][j]
         L.append(f"| {j} torque range (N·m), all subjects | {lo:g} .. {hi:g} | {_rng((ov.get('policy') or {}).get('torque_range_nm', {}).get(j))} | {_rng((ov.get('pd') or {}).get('torque_range_nm', {}).get(j))} |")
-    L.append(f"| torque-rate RMS (N·m/s), mean over subjects | lower than PD | {_f((ov.get('policy') or {}).get('torque_rate_rms'), 1)} | {_f((ov.get('pd') or {}).get('torque_rate_rms'), 1)} |")
-    L.append(f"| time until error stays < {P['error_threshold_rad']} rad (s), worst joint, mean over subjects | \"fast transient\" | {_f((ov.get('policy') or {}).get('time_to_below_threshold_s'), 2)} | {_f((ov.get('pd') or {}).get('time_to_below_threshold_s'), 2)} |")
+    L.append(f"| torque-rate RMS (N·m/s), mean over subjects | lower than PD | {fmt_num((ov.get('policy') or {}).get('torque_rate_rms'), 1)} | {fmt_num((ov.get('pd') or {}).get('torque_rate_rms'), 1)} |")
+    L.append(f"| time until error stays < {P['error_threshold_rad']} rad (s), worst joint, mean over subjects | \"fast transient\" | {fmt_num((ov.get('policy') or {}).get('time_to_below_threshold_s'), 2)} | {fmt_num((ov.get('pd') or {}).get('time_to_below_threshold_s'), 2)} |")
     L.append(f"| time walked before a fall (s), mean (min) over subjects, of {P['duration_s']:.1f} s | 10 s | "
-             f"{_f((ov.get('policy') or {}).get('walked_s'), 1)} ({_f((ov.get('policy') or {}).get('walked_min_s'), 1)}) | "
-             f"{_f((ov.get('pd') or {}).get('walked_s'), 1)} ({_f((ov.get('pd') or {}).get('walked_min_s'), 1)}) |")
+             f"{fmt_num((ov.get('policy') or {}).get('walked_s'), 1)} ({fmt_num((ov.get('policy') or {}).get('walked_min_s'), 1)}) | "
+             f"{fmt_num((ov.get('pd') or {}).get('walked_s'), 1)} ({fmt_num((ov.get('pd') or {}).get('walked_min_s'), 1)}) |")
     L.append(f"| falls (nominal rollouts) | none in 10 s | {(ov.get('policy') or {}).get('falls', '–')} / {(ov.get('policy') or {}).get('n', '–')} | {(ov.get('pd') or {}).get('falls', '–')} / {(ov.get('pd') or {}).get('n', '–')} |")
     rob = results.get("robustness") or {}
     worst = rob.get("worst_change_pct_within_5pct") or {}
     for j in ("hip", "knee"):
         lim = METHOD["mass_robustness_max_increase_pct"][j]
-        L.append(f"| {j} RMSE change under ±5 % link mass (worst subject) | < +{lim:g} % | {_pct((worst.get('policy') or {}).get(j))} | {_pct((worst.get('pd') or {}).get(j))} |")
+        L.append(f"| {j} RMSE change under ±5 % link mass (worst subject) | < +{lim:g} % | {fmt_pct((worst.get('policy') or {}).get(j))} | {fmt_pct((worst.get('pd') or {}).get(j))} |")
     if ov.get("pd_ff"):
         pf = ov["pd_ff"]
         L.append(f"| stronger baseline, PD + feedforward (ILC, no residual): hip / knee RMSE (rad) | - | "
-                 f"policy {_pct((ov.get('reduction_vs_pd_ff_pct') or {}).get('hip'))} / {_pct((ov.get('reduction_vs_pd_ff_pct') or {}).get('knee'))} against it | "
-                 f"{_ms((pf.get('rmse_rad') or {}).get('hip'), 4)} / {_ms((pf.get('rmse_rad') or {}).get('knee'), 4)} "
-                 f"({_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('hip'))} / {_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('knee'))} vs PD); "
-                 f"torque-rate RMS {_f(pf.get('torque_rate_rms'), 1)} |")
+                 f"policy {fmt_pct((ov.get('reduction_vs_pd_ff_pct') or {}).get('hip'))} / {fmt_pct((ov.get('reduction_vs_pd_ff_pct') or {}).get('knee'))} against it | "
+                 f"{fmt_mean_sd((pf.get('rmse_rad') or {}).get('hip'), 4)} / {fmt_mean_sd((pf.get('rmse_rad') or {}).get('knee'), 4)} "
+                 f"({fmt_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('hip'))} / {fmt_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('knee'))} vs PD); "
+                 f"torque-rate RMS {fmt_num(pf.get('torque_rate_rms'), 1)} |")
     L.append("")
     if results.get("notes"):
         for n in results["notes"]:
@@ -162,18 +166,18 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
             ref_spd = (s.get("reference") or {}).get("speed_mps")
             fell = "yes at %.2f s" % m["fall_time_s"] if m.get("fell") else "no"
             L.append(
-                f"| {sid} | {'yes' if s.get('trained_on') else '**no**'} | {ctrl} | {_ms(r.get('hip'), 4)} | {_ms(r.get('knee'), 4)} | "
-                f"{_ms(d.get('hip'), 2)} | {_ms(d.get('knee'), 2)} | {_f(max([v for v in mx.values() if v is not None], default=None))} | {_f(tr, 1)} | "
-                f"{_f(m.get('effort_nm2'), 0)} | {_f(spd, 2)} ({_f(ref_spd, 2)}) | "
-                f"{_f((m.get('stride_time_s') or [None])[0], 2)} ({_f((s.get('reference') or {}).get('stride_time_s'), 2)}) | "
+                f"| {sid} | {'yes' if s.get('trained_on') else '**no**'} | {ctrl} | {fmt_mean_sd(r.get('hip'), 4)} | {fmt_mean_sd(r.get('knee'), 4)} | "
+                f"{fmt_mean_sd(d.get('hip'), 2)} | {fmt_mean_sd(d.get('knee'), 2)} | {fmt_num(max([v for v in mx.values() if v is not None], default=None))} | {fmt_num(tr, 1)} | "
+                f"{fmt_num(m.get('effort_nm2'), 0)} | {fmt_num(spd, 2)} ({fmt_num(ref_spd, 2)}) | "
+                f"{fmt_num((m.get('stride_time_s') or [None])[0], 2)} ({fmt_num((s.get('reference') or {}).get('stride_time_s'), 2)}) | "
                 f"{(m.get('cycles') or {}).get('kept', 0)} | {fell} |"
             )
         c = s.get("comparison") or {}
         if c:
             rr = c.get("rmse_reduction_pct") or {}
             L.append(
-                f"| {sid} | | reduction vs PD | {_pct(rr.get('hip'))} | {_pct(rr.get('knee'))} | | | | "
-                f"{_pct((c.get('torque_rate_reduction_pct') or {}).get('all'))} | {_pct(c.get('effort_reduction_pct'))} | | | | |"
+                f"| {sid} | | reduction vs PD | {fmt_pct(rr.get('hip'))} | {fmt_pct(rr.get('knee'))} | | | | "
+                f"{fmt_pct((c.get('torque_rate_reduction_pct') or {}).get('all'))} | {fmt_pct(c.get('effort_reduction_pct'))} | | | | |"
             )
     L.append("")
     L.append("Reduction = 100 · (1 − policy / PD): positive means the policy's value is lower.")
@@ -197,8 +201,8 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
                 return [min(tq[k][0] for k in ks), max(tq[k][1] for k in ks)] if ks else None
 
             L.append(
-                f"| {sid} | {ctrl} | {_f(rec.get('duration_s'), 2)} | {'yes' if m.get('fell') else 'no'} | {_f(rr.get('hip'), 4)} | "
-                f"{_f(rr.get('knee'), 4)} | {_rng(span(('hip_r', 'hip_l')))} | {_rng(span(('knee_r', 'knee_l')))} | {_f(rec.get('torque_rate_rms'), 1)} |"
+                f"| {sid} | {ctrl} | {fmt_num(rec.get('duration_s'), 2)} | {'yes' if m.get('fell') else 'no'} | {fmt_num(rr.get('hip'), 4)} | "
+                f"{fmt_num(rr.get('knee'), 4)} | {_rng(span(('hip_r', 'hip_l')))} | {_rng(span(('knee_r', 'knee_l')))} | {fmt_num(rec.get('torque_rate_rms'), 1)} |"
             )
     L.append("")
     # ---- per-leg, torque ranges, settling
@@ -216,10 +220,10 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
             w = m.get("torque_within_method_range") or {}
             st = m.get("time_to_below_threshold_s") or {}
             L.append(
-                f"| {sid} | {ctrl} | {_ms(r.get('hip_r'), 4)} | {_ms(r.get('hip_l'), 4)} | {_ms(r.get('knee_r'), 4)} | {_ms(r.get('knee_l'), 4)} | "
+                f"| {sid} | {ctrl} | {fmt_mean_sd(r.get('hip_r'), 4)} | {fmt_mean_sd(r.get('hip_l'), 4)} | {fmt_mean_sd(r.get('knee_r'), 4)} | {fmt_mean_sd(r.get('knee_l'), 4)} | "
                 f"{_rng(tq.get('hip'))} | {_rng(tq.get('knee'))} | "
-                f"{_f(100 * w['hip'], 0) if 'hip' in w else '–'} % / {_f(100 * w['knee'], 0) if 'knee' in w else '–'} % | "
-                f"{_f(st.get('hip'), 2)} / {_f(st.get('knee'), 2)} |"
+                f"{fmt_num(100 * w['hip'], 0) if 'hip' in w else '–'} % / {fmt_num(100 * w['knee'], 0) if 'knee' in w else '–'} % | "
+                f"{fmt_num(st.get('hip'), 2)} / {fmt_num(st.get('knee'), 2)} |"
             )
     L.append("")
     L.append("Settling time: from the start of the rollout until the absolute error stays below the threshold for the rest of the record (– = never).")
@@ -239,9 +243,9 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
                 oc = o.get(ctrl) or {}
                 red = o.get("reduction_pct") or {}
                 L.append(
-                    f"| {label} ({oc.get('n', 0)}) | {ctrl} | {_ms((oc.get('rmse_rad') or {}).get('hip'), 4)} | "
-                    f"{_ms((oc.get('rmse_rad') or {}).get('knee'), 4)} | {oc.get('falls', '–')} | "
-                    + (f"{_pct(red.get('hip'))} / {_pct(red.get('knee'))}" if ctrl == "policy" else "") + " |"
+                    f"| {label} ({oc.get('n', 0)}) | {ctrl} | {fmt_mean_sd((oc.get('rmse_rad') or {}).get('hip'), 4)} | "
+                    f"{fmt_mean_sd((oc.get('rmse_rad') or {}).get('knee'), 4)} | {oc.get('falls', '–')} | "
+                    + (f"{fmt_pct(red.get('hip'))} / {fmt_pct(red.get('knee'))}" if ctrl == "policy" else "") + " |"
                 )
         L.append("")
         L.append("Mean ± sd over subjects of each subject's mean RMSE over its kept cycles (subjects without stable cycles are left out).")
@@ -259,7 +263,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
                     cells = []
                     for s in scales:
                         e = by_scale.get(str(float(s))) or {}
-                        cell = _pct((e.get("change_pct") or {}).get(j))
+                        cell = fmt_pct((e.get("change_pct") or {}).get(j))
                         if e.get("fell"):
                             cell += " (fell)"
                         cells.append(cell)
@@ -301,26 +305,11 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     return "\n".join(L)
 
 
-def _clean(x: Any) -> Any:
-    """JSON-safe: inf/NaN -> None, tuples -> lists, paths -> str."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, pathlib.Path):
-        return str(x)
-    if hasattr(x, "item") and callable(x.item) and getattr(x, "ndim", 1) == 0:
-        return _clean(x.item())
-    return x
-
-
 def write_report(results: Mapping[str, Any], out_dir: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
     """Write ``out_dir/metrics.json`` and ``out_dir/report.md``; returns both paths."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    doc = {"format": FORMAT, **_clean(dict(results))}
+    doc = {"format": FORMAT, **json_safe(dict(results))}
     jp = out_dir / "metrics.json"
     jp.write_text(json.dumps(doc, indent=1, allow_nan=False))
     mp = out_dir / "report.md"

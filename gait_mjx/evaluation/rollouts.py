@@ -12,13 +12,12 @@ combination ``i % n`` of the env (subject-major over subjects x mass scales), co
   frozen at its fallen state and flagged in ``done`` from then on; metrics use the record up to the fall.
 * The reset is deterministic by default (``deterministic_reset``): phase 0 (right foot strike), no
   noise on angles and rates.
-* PD gains (sweeps) are vmapped by binding the env's gain arrays per slot while tracing (as brax's
-  DomainRandomizationVmapWrapper binds ``sys``); envs without such arrays fall back to one env per gain set.
+* PD gains (sweeps) are one more batching axis of the walkers' systems: ``WalkerSys.kp`` / ``kd`` per slot
+  (``per_slot``), traced through ``env.reset_with_sys`` / ``env.step_with_sys`` as every other field.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 from typing import Any, Callable, Sequence
@@ -98,22 +97,6 @@ class Rollout:
         return self.env.mj_models[self.slots[i]["combination"]]
 
 
-@contextlib.contextmanager
-def _bound(env, **attrs):
-    old = {k: getattr(env, k) for k in attrs}
-    try:
-        for k, v in attrs.items():
-            setattr(env, k, v)
-        yield env
-    finally:
-        for k, v in old.items():
-            setattr(env, k, v)
-
-
-def supports_gain_vmap(env) -> bool:
-    return all(hasattr(env, a) for a in ("_kp", "_kd"))
-
-
 def run_rollouts(
     env,
     act_fn: Callable | None,
@@ -144,8 +127,6 @@ def run_rollouts(
             raise RolloutError(f"unknown controller {c!r}; expected one of {CONTROLLERS}")
     if "policy" in controllers and act_fn is None and act_factory is None:
         raise RolloutError("controller 'policy' needs an act_fn")
-    if gains is not None and not supports_gain_vmap(env):
-        raise RolloutError("this env does not expose its PD gains for vmapping; run one env per gain set")
     base = list(range(env.n_combinations)) if combinations is None else [int(c) for c in combinations]
     if not base or any(not (0 <= c < env.n_combinations) for c in base):
         raise RolloutError(f"combinations {combinations!r} must index the env's {env.n_combinations} subject x mass-scale combinations")
@@ -165,22 +146,19 @@ def run_rollouts(
             sys_v, in_axes = env.sys, None
         else:
             sys_v, in_axes = fn(env.sys)
-    else:  # an explicit list of combinations: stack their systems slot by slot
-        per = [env.combination_sys(int(c)) for c in comb]
-        sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
-        in_axes = jax.tree.map(lambda _: 0, sys_v)
+    else:  # an explicit list of combinations: their systems slot by slot
+        sys_v, in_axes = env.slot_sys(comb)
     mask = jnp.asarray([1.0 if controllers[c] == "policy" else 0.0 for c in ctrl], jnp.float32)[:, None]
     if getattr(env, "uses_feedforward", False):  # plain PD slots run without the feedforward torque
         ff_on = jnp.asarray([0.0 if controllers[c] == "pd" else 1.0 for c in ctrl], jnp.float32)
         sys_v, in_axes = per_slot_feedforward(sys_v, in_axes, ff_on)
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(int(seeds[s])), int(k)) for s, k in zip(sidx, comb)])
-    if gains is None:
-        kp = kd = None
-    else:
+    if gains is not None:  # the gain sets as one more batching axis of the walkers' systems
         kp = jnp.asarray(np.stack([np.asarray(gains[g][0], np.float32) for g in gidx]))
         kd = jnp.asarray(np.stack([np.asarray(gains[g][1], np.float32) for g in gidx]))
         if kp.shape[1] != env.action_size:
             raise RolloutError(f"gain sets have {kp.shape[1]} entries, the env actuates {env.action_size} joints")
+        sys_v, in_axes = per_slot(sys_v, in_axes, kp=kp, kd=kd)
     act_size = env.action_size
     if act_factory is not None:
         act_fn = act_factory([env.subjects[env.combinations[int(c)][0]].subject_id for c in comb])
@@ -190,10 +168,10 @@ def run_rollouts(
             return jnp.zeros((obs.shape[0], act_size), jnp.float32)
         return jnp.asarray(act_fn(obs), jnp.float32).reshape(obs.shape[0], act_size)
 
-    def program(sys_v, kp, kd, mask, keys):
-        return rollout_scan(env, policy_actions, sys_v, in_axes, kp, kd, mask, keys, n_steps, record_qpos)
+    def program(sys_v, mask, keys):
+        return rollout_scan(env, policy_actions, sys_v, in_axes, mask, keys, n_steps, record_qpos)
 
-    out = jax.jit(program)(sys_v, kp, kd, mask, keys)
+    out = jax.jit(program)(sys_v, mask, keys)
     signals = {k: np.asarray(v) for k, v in out.items()}
     slots = []
     for i in range(N):
@@ -208,6 +186,15 @@ def run_rollouts(
             "combination": int(comb[i]),
         })
     return Rollout(dt=float(env.dt), slots=slots, signals=signals, env=env)
+
+
+def per_slot(sys_v, in_axes, **leaves):
+    """``(sys_v, in_axes)`` with the given fields replaced by per-slot arrays (leading axis: the slots)."""
+    import jax
+
+    if in_axes is None:
+        in_axes = jax.tree.map(lambda _: None, sys_v)
+    return sys_v.replace(**leaves), in_axes.replace(**{k: 0 for k in leaves})
 
 
 def per_slot_feedforward(sys_v, in_axes, ff_on):
@@ -230,12 +217,12 @@ def masked_actions(actions, mask):
     return jnp.where(mask != 0, actions * mask, 0.0)
 
 
-def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, keys, n_steps: int,
+def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, mask, keys, n_steps: int,
                  record_qpos: bool = True) -> dict:
     """The traced rollout of ``run_rollouts`` (call it inside ``jax.jit``): reset every slot with its key,
     then ``n_steps`` steps of ``a = policy_actions(obs [N, obs_size]) * mask [N, 1]`` (exactly 0 where mask is 0,
     whatever the policy's numbers, NaN included: plain PD never depends on them); a slot that falls is
-    frozen and flagged in ``done`` from then on. ``kp``/``kd``: per-slot gain arrays or None (the env's).
+    frozen and flagged in ``done`` from then on. ``sys_v`` / ``in_axes``: the slots' walker systems.
     Returns the signals ``{name: [N, T, ...]}`` (``walker_signals`` + ``done``, ``reward`` [, ``qpos``]).
     Also the in-training quality check's rollout (gait_mjx.training.quality), with traced actor parameters."""
     import jax
@@ -244,26 +231,12 @@ def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, kp, kd, mask, ke
     from gait_mjx.envs.walker_env import walker_signals
 
     N = keys.shape[0]
-    g_axes = None if kp is None else 0
-
-    def bind(sys, kp_i, kd_i):
-        extra = {} if kp_i is None else {"_kp": kp_i, "_kd": kd_i}
-        return _bound(env, sys=sys, **extra)
-
-    def reset1(sys, kp_i, kd_i, key):
-        with bind(sys, kp_i, kd_i):
-            return env.reset(key)
-
-    def step1(sys, kp_i, kd_i, s, a):
-        with bind(sys, kp_i, kd_i):
-            return env.step(s, a)
-
-    state = jax.vmap(reset1, in_axes=(in_axes, g_axes, g_axes, 0))(sys_v, kp, kd, keys)
+    state = jax.vmap(env.reset_with_sys, in_axes=(in_axes, 0))(sys_v, keys)
 
     def body(carry, _):
         st, fallen = carry
         a = masked_actions(policy_actions(st.obs), mask)
-        ns = jax.vmap(step1, in_axes=(in_axes, g_axes, g_axes, 0, 0))(sys_v, kp, kd, st, a)
+        ns = jax.vmap(env.step_with_sys, in_axes=(in_axes, 0, 0))(sys_v, st, a)
 
         def keep(new, old):
             f = fallen.reshape((-1,) + (1,) * (new.ndim - 1))

@@ -24,7 +24,6 @@ from gait_mjx.evaluation.rollouts import (
     eval_env_config,
     rollout_steps,
     run_rollouts,
-    supports_gain_vmap,
 )
 
 FORMAT = "gait_mjx.sweep/1"
@@ -86,27 +85,13 @@ def sweep(
             raise RolloutError(
                 f"subjects {[s.subject_id for s in group]}: env observation size {env.observation_size} != the policy's {observation_size}"
             )
-        kp0 = np.asarray(env._kp) if supports_gain_vmap(env) else None
-        kd0 = np.asarray(env._kd) if supports_gain_vmap(env) else None
+        kp0, kd0 = np.asarray(env.sys.kp), np.asarray(env.sys.kd)
         steps = int(n_steps) if n_steps is not None else rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
         t0 = time.time()
-        if kp0 is not None:
-            gains = [(kp0 * a, kd0 * b) for a, b in grid]
-            runs = [(run_rollouts(env, act_fn, steps, controllers, gains=gains, seeds=seeds, record_qpos=False,
-                                  act_factory=act_factory), grid)]
-            log(f"sweep: {len(runs[0][0].slots)} walkers in one vmap, {steps} steps, {time.time() - t0:.1f} s")
-        else:  # env without vmappable gains: one env per gain set
-            import dataclasses
-
-            runs = []
-            for a, b in grid:
-                c = cfg.control
-                ctl = dataclasses.replace(c, kp_hip=c.kp_hip * a, kp_knee=c.kp_knee * a, kp_ankle=c.kp_ankle * a,
-                                          kd_hip=c.kd_hip * b, kd_knee=c.kd_knee * b, kd_ankle=c.kd_ankle * b)
-                e = WalkerEnv(dataclasses.replace(cfg, control=ctl), group, scales)
-                runs.append((run_rollouts(e, act_fn, steps, controllers, seeds=seeds, record_qpos=False,
-                                          act_factory=act_factory), [(a, b)]))
-            log(f"sweep: {len(grid)} programs (gains not vmappable in this env), {time.time() - t0:.1f} s")
+        gains = [(kp0 * a, kd0 * b) for a, b in grid]
+        runs = [(run_rollouts(env, act_fn, steps, controllers, gains=gains, seeds=seeds, record_qpos=False,
+                              act_factory=act_factory), grid)]
+        log(f"sweep: {len(runs[0][0].slots)} walkers in one vmap, {steps} steps, {time.time() - t0:.1f} s")
         by_id = {s.subject_id: s for s in group}
         for r, g in runs:
             for i, slot in enumerate(r.slots):
@@ -183,12 +168,11 @@ def table(result: dict[str, Any]) -> str:
 
 
 def write(result: dict[str, Any], out_dir: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
-    from gait_mjx.evaluation.report import _clean
-    from gait_mjx.io_atomic import write_text
+    from gait_mjx.io_atomic import json_safe, write_text
 
     out_dir = pathlib.Path(out_dir)
     jp = out_dir / "sweep.json"
-    write_text(jp, json.dumps(_clean(result), indent=1, allow_nan=False))
+    write_text(jp, json.dumps(json_safe(result), indent=1, allow_nan=False))
     mp = out_dir / "sweep.md"
     g = result["grid"]
     write_text(

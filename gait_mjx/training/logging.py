@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from gait_mjx.io_atomic import json_safe  # noqa: F401  (this module's writer; experiments import it from here)
+
 
 def _scalar(v) -> float | None:
     a = np.asarray(v, dtype=np.float64)
@@ -27,17 +29,6 @@ def summarize(metrics: dict[str, Any]) -> tuple[dict[str, float], dict[str, list
         if a.ndim >= 1 and a.size > 1:
             per[k] = [float(x) for x in a.reshape(-1)]
     return means, per
-
-
-def json_safe(x):
-    """``x`` with non-finite floats replaced by None (standard JSON has no NaN), through dicts and lists."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [json_safe(v) for v in x]
-    return x
 
 
 def read_records(run_dir: pathlib.Path) -> list[dict]:

@@ -121,9 +121,7 @@ class QualityProbe:
         self.n_steps = int(n_steps or rollout_steps([env.subjects[s].stride_time_s for s in sorted({x for ts in subs for x in ts})],
                                                     env.dt, cycles))
         comb2 = comb + comb  # policy slots, then the same walkers under plain PD (evaluate's layout)
-        per = [env.combination_sys(c) for c in comb2]
-        sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *per)
-        in_axes = jax.tree.map(lambda _: 0, sys_v)
+        sys_v, in_axes = env.slot_sys(comb2)
         N, T, S = len(comb), self.num_trainings, self.per_training
         if env.uses_feedforward:  # the plain-PD slots run without the env's feedforward torque, as in eval
             from gait_mjx.evaluation.rollouts import per_slot_feedforward
@@ -146,7 +144,7 @@ class QualityProbe:
                     a = actor_apply(st, params, obs)
                 return jnp.asarray(a, jnp.float32).reshape(2 * N, act_size)
 
-            sig = rollout_scan(env, policy_actions, sys_v, in_axes, None, None, mask, keys, self.n_steps, record_qpos=False)
+            sig = rollout_scan(env, policy_actions, sys_v, in_axes, mask, keys, self.n_steps, record_qpos=False)
             return {k: sig[k] for k in SIGNALS}
 
         self._program = jax.jit(program)

@@ -22,9 +22,6 @@ from gait_mjx.config import load_config
 from gait_mjx.data.reference import SubjectReference, load_references
 from gait_mjx.training.config import TrainConfig
 
-HIPKNEE = (0, 1, 3, 4)  # hip_r, knee_r, hip_l, knee_l in JOINTS order
-
-
 def make_env(cfg: TrainConfig, subjects: Sequence[SubjectReference]):
     from gait_mjx.envs.walker_env import WalkerEnv
 
@@ -35,7 +32,7 @@ def tracking_fn(env) -> Callable:
     """Batched State -> [num_envs] hip/knee tracking error per step: RMS over the 4 joints (rad)."""
     from gait_mjx.envs.walker_env import walker_signals
 
-    idx = jnp.asarray(HIPKNEE)
+    idx = jnp.asarray(env.layout.tracked_ref)  # hip_r, knee_r, hip_l, knee_l in JOINTS order
 
     def fn(state):
         sig = jax.vmap(lambda s: walker_signals(env, s))(state)
@@ -49,9 +46,7 @@ def per_subject_randomization_fns(env, num_envs: int) -> list[Callable]:
     n_scales = len(env.mass_scales)
     fns = []
     for s in range(len(env.subjects)):
-        combos = [env.combination_sys(s * n_scales + (i % n_scales)) for i in range(num_envs)]
-        sys_v = jax.tree.map(lambda *xs: jnp.stack(xs), *combos)
-        in_axes = jax.tree.map(lambda _: 0, sys_v)
+        sys_v, in_axes = env.slot_sys([s * n_scales + (i % n_scales) for i in range(num_envs)])
         fns.append(lambda _sys, sv=sys_v, ax=in_axes: (sv, ax))
     return fns
 

@@ -89,7 +89,7 @@ def test_td3_options_refuse_bad_values():
 @pytest.mark.slow
 def test_td3_learns_on_point_mass():
     """The same learning check as DDPG's (tests/agents/test_train.py), with all three TD3 options on."""
-    from tests.agents.test_train import _eval_return
+    from tests.agents.test_train import eval_return
 
     cfg = DDPGConfig(num_envs=16, steps_per_epoch=50, batch_size=128, buffer_size=20_000, learning_starts=500,
                      actor_lr=1e-3, critic_lr=1e-3, tau=5e-3, updates_per_step=2, actor_hidden=(64, 64),
@@ -97,9 +97,9 @@ def test_td3_learns_on_point_mass():
                      noise_clip=0.5, policy_delay=2)
     t = DDPGTrainer(PointMassEnv(), cfg, episode_length=50)
     ts = t.init()
-    before = _eval_return(t, ts)
+    before = eval_return(t, ts)
     for _ in range(15):
         ts, m = t.epoch(ts)
-    after = _eval_return(t, ts)
+    after = eval_return(t, ts)
     assert before < -30.0
     assert after > before + 20.0, (before, after)

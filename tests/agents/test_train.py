@@ -123,7 +123,7 @@ def test_independent_trainings_match_single_runs():
     assert not np.allclose(ts.env_state.obs[0], ts.env_state.obs[1])
 
 
-def _eval_return(trainer, ts, episodes_key=0, n=64, steps=50):
+def eval_return(trainer, ts, episodes_key=0, n=64, steps=50):
     """Mean return of the deterministic actor over n fresh episodes (the toy env has no randomness else)."""
     from gait_mjx.agents.ddpg.train import BatchedEnv
 
@@ -150,10 +150,10 @@ def test_learning_on_point_mass_beats_untrained_actor():
                      critic_hidden=(64, 64), return_window=32, seed=0)
     t = DDPGTrainer(PointMassEnv(), cfg, episode_length=50)
     ts = t.init()
-    before = _eval_return(t, ts)
+    before = eval_return(t, ts)
     for _ in range(15):
         ts, m = t.epoch(ts)
-    after = _eval_return(t, ts)
+    after = eval_return(t, ts)
     # untrained (near-zero action) ~ -45; a controller that reaches the target ~ -8
     assert before < -30.0
     assert after > before + 20.0, (before, after)

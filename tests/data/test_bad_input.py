@@ -56,7 +56,7 @@ def test_csv_ragged_row_names_the_line(small_set, tmp_path):
 
 
 @contextlib.contextmanager
-def _file_size_limit(n_bytes: int):
+def file_size_limit(n_bytes: int):
     """Writes past ``n_bytes`` fail with OSError (EFBIG), as on a full disk, midway through a file."""
     soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
     old = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -75,7 +75,7 @@ def test_reference_write_failing_midway_keeps_the_old_file(tmp_path):
     shutil.copy(default_reference_path(), out)
     before = out.read_bytes()
     subjects = load_references(out)
-    with pytest.raises(OSError), _file_size_limit(len(before) // 2):
+    with pytest.raises(OSError), file_size_limit(len(before) // 2):
         save_references(out, subjects + subjects[:1])
     assert out.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["ref.json"]  # no temporary file left
@@ -86,10 +86,10 @@ def test_csv_write_failing_midway_keeps_the_old_file(small_set, tmp_path):
     write_csv(small_set, out)
     before = out.read_bytes()
     big = MarkerSet(small_set.names, np.repeat(small_set.positions, 20, axis=0), small_set.rate_hz, source="x")
-    with pytest.raises(OSError), _file_size_limit(len(before) + 100):
+    with pytest.raises(OSError), file_size_limit(len(before) + 100):
         write_csv(big, out)
     assert out.read_bytes() == before
-    with pytest.raises(OSError), _file_size_limit(len(before) + 100):
+    with pytest.raises(OSError), file_size_limit(len(before) + 100):
         write_trc(big, out.with_suffix(".trc"))
     assert not out.with_suffix(".trc").exists()
 
@@ -101,7 +101,7 @@ def test_config_write_failing_midway_keeps_the_old_file(tmp_path):
     out = tmp_path / "config.json"
     save_config(load_named_config("cpu"), out)
     before = out.read_bytes()
-    with pytest.raises(OSError), _file_size_limit(len(before) // 2):
+    with pytest.raises(OSError), file_size_limit(len(before) // 2):
         save_config(load_named_config("paper"), out)
     assert out.read_bytes() == before
 

@@ -17,7 +17,7 @@ import pytest
 
 from gait_mjx.data import build
 from gait_mjx.data.agreement import TrialEvents, fit_shifts
-from gait_mjx.data.events import (SHIFT_FIELDS, EventConfig, _edge_time, agreement, dead_band_n, detect_events,
+from gait_mjx.data.events import (SHIFT_FIELDS, EventConfig, edge_time, agreement, dead_band_n, detect_events,
                                   event_kinematics, force_plate_events, kinematic_events, labelled_events,
                                   match_events)
 
@@ -80,8 +80,8 @@ def test_force_plate_edges_extrapolated_through_a_dead_band(power):
     fz[fz < 50.0] = 0.0  # dead band
     on = np.flatnonzero(fz > 20.0)
     a, b = on[0], on[-1]
-    s = _edge_time(fz, a, "strike", EventConfig(), ar) / ar
-    o = _edge_time(fz, b, "off", EventConfig(), ar) / ar
+    s = edge_time(fz, a, "strike", EventConfig(), ar) / ar
+    o = edge_time(fz, b, "off", EventConfig(), ar) / ar
     raw_s, raw_o = (a / ar - t0) * rate, (b / ar - t1) * rate
     assert raw_s > 0.3 and raw_o < -0.3  # the dead band alone moves both edges into the contact
     assert abs(s - t0) * rate <= (0.02 if power == 1.0 else max(0.2, 0.3 * abs(raw_s))), (power, s, raw_s)

@@ -51,11 +51,11 @@ def test_open_loop_same_torques(single_env, single_fns):
     cw.set_state(s0)
     taus = []
     for _ in range(10):  # 0.1 s of the PD law's torques, recorded on the C walker
-        for j in range(single_env._substeps):
-            tau = cw._pd((cw.phase + j * single_env._phys_dt / cw._stride) % 1.0, np.zeros(4))
+        for j in range(single_env.substeps):
+            tau = cw.torque((cw.phase + j * single_env.physics_dt / cw.stride_time_s) % 1.0, np.zeros(4))
             taus.append(tau)
             cw.step_torque(tau)
-        cw.phase = (cw.phase + single_env.dt / cw._stride) % 1.0
+        cw.phase = (cw.phase + single_env.dt / cw.stride_time_s) % 1.0
     taus = np.array(taus)
     cw.set_state(s0)
     qc, _ = cw.rollout_torques(taus)

@@ -60,12 +60,12 @@ def test_reset_is_the_reference_state(single_env, single_fns):
     err = np.abs(np.asarray(sig["q"]) - np.asarray(sig["q_ref"]))
     assert err.max() <= cfg.reset.noise_q_rad + 1e-6
     # lowest heel/toe sphere touches the floor, none below it
-    z = np.asarray(d.site_xpos[single_env._contact_sites, 2]) - single_env._radius
+    z = np.asarray(d.site_xpos[single_env.layout.contact_sites, 2]) - single_env.config.model.contact_radius_m
     assert z.min() == pytest.approx(0.0, abs=1e-5)
     # the stance point is at rest: its velocity from the Jacobian is ~0
     from mujoco import mjx
     site = int(np.argmin(z))
-    jacp, _ = mjx.jac(single_env.sys.model, d, d.site_xpos[single_env._contact_sites[site]], single_env.mj_models[0].site_bodyid[single_env._contact_sites[site]])
+    jacp, _ = mjx.jac(single_env.sys.model, d, d.site_xpos[single_env.layout.contact_sites[site]], single_env.mj_models[0].site_bodyid[single_env.layout.contact_sites[site]])
     v = np.asarray(jacp.T @ d.qvel)
     assert np.abs(v[[0, 2]]).max() < 1e-4
     assert 0.0 <= float(s.info["phase"]) < 1.0
@@ -135,7 +135,7 @@ def test_body_weight_support_force(env, batched_state, single_fns, single_env):
     f = np.asarray(batched_state.pipeline_state.xfrc_applied)  # [B, nbody, 6]
     combo = env.combination_of_slot(BATCH)
     expect = np.array([SUPPORT * env.mj_models[c].body_mass.sum() * 9.81 for c in combo])
-    np.testing.assert_allclose(f[:, env._pelvis, 2], expect, rtol=1e-5)
+    np.testing.assert_allclose(f[:, env.layout.pelvis_body, 2], expect, rtol=1e-5)
     assert np.count_nonzero(f) == BATCH
     reset, _ = single_fns
     assert single_env.config.support.fraction == 0.0

@@ -65,7 +65,7 @@ def test_pd_torque_is_the_pd_law_on_the_recorded_state(rollout, env):
     cols = [0, 1, 3, 4]
     e = s["q_ref"][:n, cols] - s["q"][:n, cols]
     de = s["dq_ref"][:n, cols] - s["dq"][:n, cols]
-    kp, kd = np.asarray(env._kp), np.asarray(env._kd)
+    kp, kd = np.asarray(env.sys.kp), np.asarray(env.sys.kd)
     pd = np.clip(kp * e + kd * de, -80, 80)
     corr = np.corrcoef(pd[:, 0], s["torque_nm"][:n, 0])[0, 1]
     assert corr > 0.9
@@ -100,9 +100,9 @@ def test_zero_action_equals_residual_scale_zero(env):
 
 @pytest.mark.slow
 def test_vmapped_gains_equal_an_env_built_with_them(env):
-    kp = np.asarray(env._kp) * 0.7
-    kd = np.asarray(env._kd) * 1.3
-    a = RO.run_rollouts(env, None, 40, controllers=("pd",), gains=[(np.asarray(env._kp), np.asarray(env._kd)), (kp, kd)])
+    kp = np.asarray(env.sys.kp) * 0.7
+    kd = np.asarray(env.sys.kd) * 1.3
+    a = RO.run_rollouts(env, None, 40, controllers=("pd",), gains=[(np.asarray(env.sys.kp), np.asarray(env.sys.kd)), (kp, kd)])
     c = env.config.control
     ctl = dataclasses.replace(c, kp_hip=c.kp_hip * 0.7, kp_knee=c.kp_knee * 0.7, kd_hip=c.kd_hip * 1.3, kd_knee=c.kd_knee * 1.3)
     env2 = WalkerEnv(dataclasses.replace(env.config, control=ctl), env.subjects, env.mass_scales)

@@ -349,7 +349,7 @@ class DDPGTrainer:
     # The fields of the TrainingState that gradient updates change. The update loop (and the cond that
     # skips it before learning_starts) carries only these, a few MB; the replay buffer (0.6 GB in the gpu
     # config) and the normaliser are read as loop invariants, so XLA has no reason to copy them.
-    _LEARNER_FIELDS = ("actor_params", "critic_params", "target_actor_params", "target_critic_params",
+    LEARNER_FIELDS = ("actor_params", "critic_params", "target_actor_params", "target_critic_params",
                        "actor_opt_state", "critic_opt_state", "updates")
 
     def _update(self, learner: dict, key, buffer, norm, hp: dict) -> tuple[dict, dict]:
@@ -400,15 +400,16 @@ class DDPGTrainer:
 
     _UPDATE_KEYS = ("critic_loss", "q_mean", "target_mean", "actor_loss", "action_abs_mean", "critic_grad_norm", "actor_grad_norm")
 
-    def _updates(self, ts: TrainingState, key, hp: dict | None = None) -> tuple[TrainingState, dict]:
-        """``updates_per_step`` gradient updates once the buffer holds ``learning_starts`` transitions."""
+    def gradient_updates(self, ts: TrainingState, key, hp: dict | None = None) -> tuple[TrainingState, dict]:
+        """``updates_per_step`` gradient updates once the buffer holds ``learning_starts`` transitions (traced:
+        call it inside ``jax.jit``; the epoch's own, also for profiling the updates alone)."""
         cfg = self.cfg
         hp = {} if hp is None else hp
         zeros = {k: jnp.zeros((), jnp.float32) for k in self._UPDATE_KEYS}
         if cfg.updates_per_step == 0:
             return ts, {**zeros, "updated": jnp.zeros((), jnp.float32)}
         buffer, norm = ts.buffer, self._norm(ts)
-        learner = {f: getattr(ts, f) for f in self._LEARNER_FIELDS}
+        learner = {f: getattr(ts, f) for f in self.LEARNER_FIELDS}
 
         def run(learner):
             step = lambda lr, k: self._update(lr, k, buffer, norm, hp)  # noqa: E731
@@ -449,7 +450,7 @@ class DDPGTrainer:
             key=key,
             step=ts.step + 1,
         )
-        ts, upd = self._updates(ts, k_upd, hp)
+        ts, upd = self.gradient_updates(ts, k_upd, hp)
         return ts, {**step_metrics, **upd}
 
     def _epoch_one(self, ts: TrainingState, sys_v, hp: dict) -> tuple[TrainingState, dict]:
