@@ -80,7 +80,7 @@ def compare(run_dir, walkers: int = 8, seconds: float | None = None, seed: int =
     cfg = pol.config
     if pol.per_subject:
         raise SystemExit("compare_pd.py handles shared-policy runs; evaluate per-subject runs subject by subject")
-    steps = int(round((seconds or cfg.run.episode_seconds) / cfg.env.sim.control_dt_s))
+    steps = int(round((seconds or cfg.env.episode_length_s) / cfg.env.sim.control_dt_s))
     env_rl = make_env(cfg, pol.subjects)
     pd_cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, control=dataclasses.replace(cfg.env.control, residual_scale_nm=0.0)))
     env_pd = make_env(pd_cfg, pol.subjects)

@@ -4,7 +4,7 @@ against plain PD, per subject x mass scale. Shows which walkers keep a run's sto
     .venv/bin/python experiments/policy_returns.py RUN_DIR [--sigmas 0,0.2] [--out FILE]
 
 The walkers are those the run trained on (its config's subjects x ``run.mass_scales``, one each), reset as
-in training (random phase), stepped ``episode_seconds`` with no auto-reset; a walker that falls stops
+in training (random phase), stepped ``env.episode_length_s`` with no auto-reset; a walker that falls stops
 collecting reward. ``pd`` is the zero residual (the PD alone); a number is the actor plus Gaussian noise of
 that standard deviation (the exploration of the gpu config is 0.2). Prints and writes JSON (default
 RUN_DIR/policy_returns.json) with per-walker returns and each reward term's mean per episode.
@@ -34,7 +34,7 @@ def episode_returns(run_dir: pathlib.Path, sigmas: list[str], seed: int = 1) -> 
     cfg = pol.config
     env = make_env(cfg, pol.subjects)
     n = len(env.combinations)
-    steps = int(round(cfg.run.episode_seconds / env.dt))
+    steps = int(round(cfg.env.episode_length_s / env.dt))
     benv = BatchedEnv(env, n, steps, randomization_fn=env.randomization_fn(n))
 
     @jax.jit
@@ -56,7 +56,7 @@ def episode_returns(run_dir: pathlib.Path, sigmas: list[str], seed: int = 1) -> 
     slots = env.combination_of_slot(n)
     walkers = [{"subject": env.subjects[env.combinations[c][0]].subject_id, "mass_scale": env.combinations[c][1]}
                for c in slots]
-    out = {"run_dir": str(run_dir), "walkers": walkers, "episode_s": cfg.run.episode_seconds, "controllers": {}}
+    out = {"run_dir": str(run_dir), "walkers": walkers, "episode_s": cfg.env.episode_length_s, "controllers": {}}
     for s in sigmas:
         gain, sigma = (0.0, 0.0) if s == "pd" else (1.0, float(s))
         ret, terms = rollout(jax.random.PRNGKey(seed), gain, sigma)

@@ -230,7 +230,11 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
 
 def from_dict(cls: type[T], d: dict[str, Any], where: str = "config") -> T:
-    """Rebuild a config of type ``cls`` from ``to_dict`` output; unknown keys raise ConfigError."""
+    """Rebuild a config of type ``cls`` from ``to_dict`` output; unknown keys raise ConfigError. A class with
+    an ``upgrade_dict(d) -> d`` static method first rewrites what older files hold (retired keys)."""
+    upgrade = getattr(cls, "upgrade_dict", None)
+    if upgrade is not None:
+        d = upgrade(d)
     hints = _field_types(cls)
     kwargs = {}
     names = {f.name for f in dataclasses.fields(cls)}

@@ -54,13 +54,6 @@ def _enable_compile_cache() -> None:
             pass
 
 
-def _flat_config(cfg) -> dict:
-    from gait_mjx.config import to_dict
-    from gait_mjx.training.config import _flat
-
-    return _flat(to_dict(cfg))
-
-
 def main(args: argparse.Namespace) -> int:
     t_launch = time.monotonic()
     import warnings
@@ -77,8 +70,9 @@ def main(args: argparse.Namespace) -> int:
     from gait_mjx.configs import build_config, default_config_name
     from gait_mjx.training.config import (
         TrainConfig,
+        checkpoint_differences,
         config_fingerprint,
-        RESUMABLE_KEYS,
+        flat_config,
         incompatible_differences,
     )
     from gait_mjx.training.logging import RunLogger
@@ -166,9 +160,7 @@ def main(args: argparse.Namespace) -> int:
             return 0
         if ckpt_meta.get("fingerprint") != fingerprint:
             saved = ckpt_meta.get("config") or {}
-            now = _flat_config(cfg)
-            keys = sorted(k for k in set(saved) | set(now) if saved.get(k, "<absent>") != now.get(k, "<absent>")
-                          and k not in RESUMABLE_KEYS)
+            keys = checkpoint_differences(saved, cfg)
             detail = f"differs in {', '.join(keys[:8])}" if saved else "differs (config.json edited, or the code's defaults changed)"
             raise CheckpointError(
                 f"{run_dir}/checkpoints/{existing_epoch} was saved under another config: the config now {detail}; "
@@ -186,7 +178,7 @@ def main(args: argparse.Namespace) -> int:
         save_references(run_dir / "reference.json", subjects, source=str(ref_path))
 
     ck = Checkpointer(run_dir, cfg.run.keep_checkpoints, cfg.run.checkpoint_buffer)
-    meta = {"fingerprint": fingerprint, "config": _flat_config(cfg), "config_name": cfg.name, "observation_size": trainer.observation_size,
+    meta = {"fingerprint": fingerprint, "config": flat_config(cfg), "config_name": cfg.name, "observation_size": trainer.observation_size,
             "action_size": trainer.action_size, "num_trainings": trainer.num_trainings,
             "subjects": [s.subject_id for s in subjects]}
     if ckpt_meta is not None:

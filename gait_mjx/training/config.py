@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from typing import Any
+from typing import Any, Sequence
 
 from gait_mjx.agents.ddpg.config import DDPGConfig
 from gait_mjx.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, ConfigError, check_tree, to_dict
@@ -23,7 +23,6 @@ class RunConfig:
     subjects: tuple[str, ...] = ()  # subject ids of the reference file; () = all of them
     mass_scales: tuple[float, ...] = (1.0,)  # link-mass scales spread over the walkers (randomisation)
     per_subject: bool = False  # independent agents, one per subject, vmapped in one program
-    episode_seconds: float = 10.0  # the method's episode (truncation, not termination)
     total_env_steps: int = 0  # per training; 0 = no step budget
     max_episodes: int = 10_000  # completed episodes per training (the method: up to 10,000)
     stop_return: float | None = None  # stop once the mean return of the last ddpg.episode_window episodes exceeds it
@@ -40,7 +39,7 @@ class RunConfig:
 
     # ranges for TrainConfig.validate (gait_mjx.config.check_tree; every number must also be finite)
     RANGES = {
-        "mass_scales": POSITIVE, "episode_seconds": POSITIVE, "total_env_steps": NON_NEGATIVE,
+        "mass_scales": POSITIVE, "total_env_steps": NON_NEGATIVE,
         "max_episodes": NON_NEGATIVE, "minutes": NON_NEGATIVE, "log_every_epochs": AT_LEAST_ONE,
         "checkpoint_every_epochs": NON_NEGATIVE, "keep_checkpoints": AT_LEAST_ONE, "eval_every_epochs": NON_NEGATIVE,
         "stop_hip_rmse_rad": POSITIVE, "stop_knee_rmse_rad": POSITIVE, "eval_keep_cycles": AT_LEAST_ONE,
@@ -53,6 +52,24 @@ class TrainConfig:
     ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
     env: WalkerEnvConfig = dataclasses.field(default_factory=default_env_config)
     run: RunConfig = dataclasses.field(default_factory=RunConfig)
+
+    @staticmethod
+    def upgrade_dict(d: dict) -> dict:
+        """A config dict of an older run folder in today's keys (``RETIRED_KEYS``; ``gait_mjx.config.from_dict``)."""
+        d = json.loads(json.dumps(d))
+        for old, new in RETIRED_KEYS.items():
+            *head, last = old.split(".")
+            parent = d
+            for k in head:
+                parent = parent.get(k) if isinstance(parent, dict) else None
+            if isinstance(parent, dict) and last in parent:
+                value = parent.pop(last)
+                *nhead, nlast = new.split(".")
+                target = d
+                for k in nhead:
+                    target = target.setdefault(k, {})
+                target[nlast] = value
+        return d
 
     def validate(self) -> "TrainConfig":
         """Every number finite and in its class's ``RANGES`` (errors name the dotted key), then the env's own
@@ -122,6 +139,10 @@ def default_train_config() -> TrainConfig:
     return TrainConfig(env=rehab_env_config())
 
 
+# Keys of older config files and where their value lives now: the episode length was both
+# run.episode_seconds (what training used) and env.episode_length_s; the env's is the one now.
+RETIRED_KEYS = {"run.episode_seconds": "env.episode_length_s"}
+
 # Keys that may differ between a checkpoint's config and the config a resumed run uses (budgets, logging).
 RESUMABLE_KEYS = (
     "name",
@@ -149,10 +170,28 @@ def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def flat_config(cfg: TrainConfig) -> dict[str, Any]:
+    """{dotted key: value} of every leaf of ``cfg`` (what a checkpoint's meta keeps as ``config``)."""
+    return _flat(to_dict(cfg))
+
+
+_ABSENT = "<absent>"
+
+
+def flat_differences(a: dict[str, Any], b: dict[str, Any], ignore: Sequence[str] = ()) -> list[str]:
+    """Dotted keys whose values differ between the flat configs ``a`` and ``b`` (a key missing on one side
+    differs), but those in ``ignore``."""
+    return sorted(k for k in set(a) | set(b) if a.get(k, _ABSENT) != b.get(k, _ABSENT) and k not in ignore)
+
+
 def config_differences(a: TrainConfig, b: TrainConfig) -> list[str]:
     """Dotted keys whose values differ between ``a`` and ``b``."""
-    fa, fb = _flat(to_dict(a)), _flat(to_dict(b))
-    return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
+    return flat_differences(flat_config(a), flat_config(b))
+
+
+def checkpoint_differences(saved: dict[str, Any], cfg: TrainConfig) -> list[str]:
+    """The keys a checkpoint's flat ``config`` (its meta) differs in from ``cfg`` that forbid resuming it."""
+    return flat_differences(saved, flat_config(cfg), ignore=(*RESUMABLE_KEYS, *RETIRED_KEYS))
 
 
 def incompatible_differences(stored: TrainConfig, new: TrainConfig) -> list[str]:
@@ -161,5 +200,7 @@ def incompatible_differences(stored: TrainConfig, new: TrainConfig) -> list[str]
 
 def config_fingerprint(cfg: TrainConfig) -> str:
     """A hash of everything that fixes the TrainingState's meaning (all keys but RESUMABLE_KEYS)."""
-    flat = {k: v for k, v in _flat(to_dict(cfg)).items() if k not in RESUMABLE_KEYS}
+    flat = {k: v for k, v in flat_config(cfg).items() if k not in RESUMABLE_KEYS}
+    for old, new in RETIRED_KEYS.items():  # as before they retired: older checkpoints keep matching
+        flat[old] = flat[new]
     return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]

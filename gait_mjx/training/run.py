@@ -66,8 +66,7 @@ def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=Non
         fns = env.randomization_fn(n)
         if num_trainings > 1:
             fns = [fns] * int(num_trainings)
-    episode_length = int(round(cfg.run.episode_seconds / env.dt))
-    return DDPGTrainer(env, cfg.ddpg, episode_length, randomization_fns=fns, track_fn=tracking_fn(env), hparams=hparams)
+    return DDPGTrainer(env, cfg.ddpg, env.config.episode_length_steps, randomization_fns=fns, track_fn=tracking_fn(env), hparams=hparams)
 
 
 @dataclasses.dataclass

@@ -122,3 +122,23 @@ def test_cli_checkpoint_of_another_config_is_refused(tmp_path, capsys):
                           "episode_return": [None]})
     assert cli_main(["train", "--run-dir", str(run), "--resume"]) == 2
     assert "saved under another config" in capsys.readouterr().err
+
+
+def test_an_older_config_with_run_episode_seconds_loads_with_the_same_fingerprint(tmp_path):
+    """run.episode_seconds retired into env.episode_length_s (one episode length): an older config.json still
+    loads, its value moves to the env's key, and its fingerprint is the one it had (older checkpoints resume)."""
+    import hashlib
+    import json
+
+    from gait_mjx.config import to_dict
+    from gait_mjx.training.config import RESUMABLE_KEYS, flat_config
+
+    d = to_dict(build_config("cpu"))
+    d["run"]["episode_seconds"] = 7.0
+    d["env"]["episode_length_s"] = 7.0
+    (tmp_path / "config.json").write_text(json.dumps(d))
+    back = load_config(TrainConfig, tmp_path / "config.json")
+    assert back.env.episode_length_s == 7.0 and not hasattr(back.run, "episode_seconds")
+    old_flat = {k: v for k, v in flat_config(back).items() if k not in RESUMABLE_KEYS}
+    old_flat["run.episode_seconds"] = 7.0  # what the fingerprint hashed before the key retired
+    assert config_fingerprint(back) == hashlib.sha256(json.dumps(old_flat, sort_keys=True).encode()).hexdigest()[:16]

@@ -12,7 +12,7 @@ def test_returns_are_the_sum_of_the_reward_terms_and_pd_ignores_the_actor(tmp_pa
     run = tmp_path / "run"
     rc = main(["train", "--config", "cpu", "--subjects", "2014019", "--run-dir", str(run), "--no-progress",
                "--set", "run.total_env_steps=3200", "--set", "ddpg.learning_starts=1000",
-               "--set", "run.episode_seconds=2.0"])
+               "--set", "env.episode_length_s=2.0"])
     assert rc == 0, capsys.readouterr().err
     res = policy_returns.episode_returns(run, ["pd", "0", "0.5"])
     n = len(res["walkers"])
