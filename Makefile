@@ -14,7 +14,8 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c requirements.lock -e '.[test]'
+	$(PY) -m pip install -q -c requirements.lock -e '.[test,export]'
+	$(PY) -m pip install -q --no-deps jax2onnx==0.17.1  # pyproject.toml says why apart
 	touch $(STAMP)
 
 test: $(STAMP)
