@@ -19,6 +19,7 @@ _MODULES = (
     "gait_mjx.training.cli",
     "gait_mjx.evaluation.cli",
     "gait_mjx.dynamics.cli",
+    "gait_mjx.export.cli",
 )
 
 
