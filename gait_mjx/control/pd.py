@@ -56,6 +56,8 @@ class ControlConfig:
     feedforward_iterations: int = 0
     feedforward_harmonics: int = 10
     feedforward_gain: float = 0.5  # ILC step towards the applied torque, 0 < gain <= 1
+    feedforward_window_s: float = 5.0  # simulated seconds of each ILC iteration's rollout
+    feedforward_transient_s: float = 2.0  # of which the first are not fitted nor scored
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
@@ -63,6 +65,10 @@ class ControlConfig:
             raise ControlConfigError(
                 f"control.feedforward_iterations = {self.feedforward_iterations!r} (>= 0), feedforward_harmonics = "
                 f"{self.feedforward_harmonics!r} (1..30), feedforward_gain = {self.feedforward_gain!r} (0 < gain <= 1)")
+        if not (0 <= self.feedforward_transient_s < self.feedforward_window_s <= 60):
+            raise ControlConfigError(
+                f"control.feedforward_window_s = {self.feedforward_window_s!r} and feedforward_transient_s = "
+                f"{self.feedforward_transient_s!r}: expected 0 <= transient < window <= 60 s")
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

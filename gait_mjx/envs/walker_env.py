@@ -279,7 +279,8 @@ class WalkerEnv(Env):
             nominal = min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
             start = reset(twin.combination_sys(nominal), jax.random.PRNGKey(0))
             res = learn_feedforward(twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics,
-                                    ctl.feedforward_gain)
+                                    ctl.feedforward_gain, seconds=ctl.feedforward_window_s,
+                                    transient_s=ctl.feedforward_transient_s)
             self.feedforward_results[subj.subject_id] = res
             ff = jnp.asarray(res.coeffs, jnp.float32)
             for c in combos:
