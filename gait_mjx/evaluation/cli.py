@@ -103,7 +103,7 @@ def _cycles(args):
 
 
 def _eval(args) -> int:
-    from gait_mjx.evaluation.evaluate import evaluate, load_run, select_subjects
+    from gait_mjx.evaluation.evaluate import eval_plan, evaluate, load_run, select_subjects
     from gait_mjx.evaluation.rollouts import check_mass_scales
 
     check_numbers(args)
@@ -118,10 +118,9 @@ def _eval(args) -> int:
     subjects, trained, src = select_subjects(policy, args.reference, args.subjects, heldout)
     if out.is_dir() and any((out / f).exists() for f in REPORT_FILES):
         print(f"eval: replacing the report in {out}")
-    results = evaluate(
-        policy, subjects, trained, mass_scales=args.mass_scales, cycles=cycles, out_dir=out,
-        figures=not args.no_figures, video=args.videos, n_steps=args.steps, run_dir=args.run_dir, reference_source=src,
-    )
+    plan = eval_plan(subjects, trained, mass_scales=args.mass_scales, cycles=cycles, n_steps=args.steps)
+    results = evaluate(policy, plan, trained, out_dir=out, figures=not args.no_figures, video=args.videos,
+                       run_dir=args.run_dir, reference_source=src)
     _print_summary(results)
     return 0
 
@@ -144,8 +143,11 @@ def _print_summary(results) -> None:
 
 
 def _sweep(args) -> int:
+    import copy
+
     from gait_mjx.evaluation import sweep as S
-    from gait_mjx.evaluation.rollouts import check_mass_scales, policy_act_factory
+    from gait_mjx.evaluation.plan import pd_only, sweep_plan
+    from gait_mjx.evaluation.rollouts import check_mass_scales
 
     check_numbers(args)
     check_mass_scales(args.mass_scales or [1.0])
@@ -155,10 +157,8 @@ def _sweep(args) -> int:
     if args.run_dir:
         from gait_mjx.evaluation.evaluate import load_run, select_subjects
 
-        policy = load_run(args.run_dir)
+        policy = load_run(args.run_dir)  # one actor, or each slot its subject's (per-subject runs)
         subjects, _, _ = select_subjects(policy, args.reference, args.subjects, None)
-        env_config, act, obs_size = policy.env_config, None, policy.observation_size
-        act_factory = policy_act_factory(policy)  # one actor, or each slot its subject's (per-subject runs)
         controllers = args.controllers or ["policy", "pd"]
         out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run_dir) / "sweep"
     else:
@@ -166,8 +166,7 @@ def _sweep(args) -> int:
         from gait_mjx.training.config import rehab_env_config
 
         subjects = load_references(args.reference or default_reference_path(), args.subjects)
-        env_config, act, obs_size = rehab_env_config(), None, None  # the env the named configs train in
-        act_factory = None
+        policy = pd_only(rehab_env_config(), subjects)  # the env the named configs train in
         controllers = args.controllers or ["pd"]
         if "policy" in controllers:
             raise S.RolloutError("controller 'policy' needs --run-dir (a trained run)")
@@ -175,13 +174,12 @@ def _sweep(args) -> int:
     if args.set:
         from gait_mjx.config import apply_overrides
 
-        env_config = apply_overrides(env_config, args.set)
+        policy = copy.copy(policy)
+        policy.env_config = apply_overrides(policy.env_config, args.set)
         print(f"sweep: env config overrides {args.set}")
-    result = S.sweep(
-        env_config, subjects, act, controllers=controllers, mass_scales=args.mass_scales or [1.0],
-        kp_scales=args.kp_scales, kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps,
-        noisy_reset=args.noisy_reset, observation_size=obs_size, act_factory=act_factory,
-    )
+    plan = sweep_plan(subjects, controllers, mass_scales=args.mass_scales or [1.0], kp_scales=args.kp_scales,
+                      kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps, noisy_reset=args.noisy_reset)
+    result = S.sweep(policy, plan)
     md, js = S.write(result, out)
     print(S.table(result))
     print(f"sweep: wrote {md} and {js}")

@@ -1,59 +1,34 @@
 """The evaluation of a run: rollouts -> metrics -> comparison, robustness, generalisation -> figures, video, report.
 
-    results = evaluate(policy, subjects, trained_ids, out_dir=run_dir / "eval")
+    results = evaluate(policy, eval_plan(subjects, trained_ids), trained_ids, out_dir=run_dir / "eval")
 
 ``policy`` is anything with ``act(obs) -> action`` (batched, jit-able), ``observation_size``,
 ``env_config`` and ``subjects`` - the trainer's ``TrainedPolicy`` (``load_run``) or a test policy
 (``SimplePolicy``). Subjects the policy did not train on (``trained_ids``) are its generalisation test.
-All subjects x link-mass scales x {policy, pd} run in one vmap per harmonic count (one compile).
-The metrics of the rollouts become the results dict in ``results.py`` (``assemble``).
+The plan (``gait_mjx.evaluation.plan``: subjects x link-mass scales x {policy, pd, pd_ff}) runs in one vmap
+per harmonic count (one compile), through ``plan.run_plan`` as ``gait-mjx sweep``'s does. The metrics of the
+rollouts become the results dict in ``results.py`` (``assemble``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from gait_mjx.evaluation import metrics as M
-from gait_mjx.evaluation.results import NOMINAL, Record, assemble  # noqa: F401  (Record: part of this API)
-from gait_mjx.evaluation.rollouts import (
-    Rollout,
-    RolloutError,
-    check_mass_scales,
-    eval_env_config,
-    policy_act_factory,
-    rollout_steps,
-    run_rollouts,
+from gait_mjx.evaluation.plan import (  # noqa: F401  (EvaluationError, SimplePolicy, default_mass_scales: this API's)
+    EvalPlan,
+    EvaluationError,
+    SimplePolicy,
+    default_mass_scales,
+    eval_plan,
+    plan_env_config,
+    run_plan,
 )
-
-DEFAULT_MASS_SCALES_CPU = (0.9, 0.95, 1.0, 1.05, 1.1)
-DEFAULT_MASS_SCALES_GPU = (0.9, 0.925, 0.95, 0.975, 1.0, 1.025, 1.05, 1.075, 1.1)
-
-
-class EvaluationError(ValueError):
-    """An evaluation that cannot run as asked (no checkpoint, incompatible subjects, bad option)."""
-
-
-@dataclasses.dataclass
-class SimplePolicy:
-    """A policy given by a function (tests; evaluating PD before a run exists)."""
-
-    act: Callable
-    observation_size: int
-    env_config: Any
-    subjects: list
-    name: str = "simple"
-
-
-def default_mass_scales() -> tuple[float, ...]:
-    import jax
-
-    return DEFAULT_MASS_SCALES_GPU if jax.default_backend() == "gpu" else DEFAULT_MASS_SCALES_CPU
+from gait_mjx.evaluation.results import NOMINAL, Record, assemble  # noqa: F401  (Record: part of this API)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -130,22 +105,6 @@ def select_subjects(policy, reference: str | pathlib.Path | None, subject_ids: S
 # evaluation
 
 
-def _groups_by_harmonics(subjects):
-    g: dict[int, list] = {}
-    for s in subjects:
-        g.setdefault(s.harmonics, []).append(s)
-    return list(g.values())
-
-
-def _check_compatible(env, policy) -> None:
-    if int(env.observation_size) != int(policy.observation_size):
-        raise EvaluationError(
-            f"subjects {[s.subject_id for s in env.subjects]}: the env gives observations of size {env.observation_size}, "
-            f"the policy takes {policy.observation_size} (a different env config, e.g. driven ankles); evaluate them "
-            f"with a policy trained on a matching env"
-        )
-
-
 def rig_summary(env_cfg) -> dict[str, Any]:
     """The rehabilitation rig the rollouts ran in (body-weight support, harness, treadmill, foot lifters)."""
     sup, tm, lf = env_cfg.support, env_cfg.treadmill, env_cfg.lifter
@@ -167,50 +126,30 @@ def reference_heights(subject, phase: np.ndarray, coeffs: np.ndarray | None = No
 
 def evaluate(
     policy,
-    subjects: Sequence,
+    plan: EvalPlan | Sequence,
     trained_ids: Sequence[str] = (),
-    mass_scales: Sequence[float] | None = None,
-    cycles: M.CycleConfig = M.CycleConfig(),
     out_dir: str | pathlib.Path | None = None,
     figures: bool = True,
     video: int = 1,
-    n_steps: int | None = None,
-    deterministic_reset: bool = True,
     run_dir: str | pathlib.Path | None = None,
     reference_source: str = "",
     log: Callable[[str], None] = print,
+    **plan_options,
 ) -> dict[str, Any]:
-    """Evaluate ``policy`` and plain PD on ``subjects`` x ``mass_scales``; write the report when ``out_dir``.
+    """Evaluate ``policy`` and plain PD on the ``plan`` (an ``EvalPlan``; or the subjects, then the plan is
+    ``eval_plan(subjects, trained_ids, **plan_options)``: ``mass_scales``, ``cycles``, ``n_steps``,
+    ``deterministic_reset``); write the report when ``out_dir``.
 
     ``video``: number of subjects whose policy rollout is rendered (0 = none). Returns the results dict
     (what metrics.json holds)."""
     t_start = time.time()
-    if not subjects:
-        raise EvaluationError("no subjects to evaluate")
-    scales = check_mass_scales(default_mass_scales() if mass_scales is None else mass_scales)
-    if NOMINAL not in scales:
-        scales = tuple(sorted(scales + (NOMINAL,)))
-    env_cfg = eval_env_config(policy.env_config, deterministic_reset)
-
-    from gait_mjx.envs.walker_env import WalkerEnv
-
-    trained_set = set(trained_ids)
-    rollouts: list[Rollout] = []
-    for group in _groups_by_harmonics(subjects):
-        env = WalkerEnv(env_cfg, group, scales)
-        _check_compatible(env, policy)
-        # trained subjects at every mass scale (robustness); held-out subjects at the nominal one
-        combos = [c for c, (si, k) in enumerate(env.combinations)
-                  if k == NOMINAL or group[si].subject_id in trained_set or not trained_set]
-        steps = n_steps or rollout_steps([s.stride_time_s for s in group], env.dt, cycles)
-        # with a feedforward torque: also PD + feedforward without the residual (the stronger baseline)
-        ctrls = ("policy", "pd") + (("pd_ff",) if env.uses_feedforward else ())
-        log(f"eval: {len(group)} subject(s), {len(combos)} subject x mass-scale combinations x {len(ctrls)} controllers = "
-            f"{len(ctrls) * len(combos)} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
-        t0 = time.time()
-        rollouts.append(run_rollouts(env, None, steps, controllers=ctrls, act_factory=policy_act_factory(policy),
-                                     combinations=combos))
-        log(f"eval: rollouts done in {time.time() - t0:.1f} s")
+    if not isinstance(plan, EvalPlan):
+        plan = eval_plan(plan, trained_ids, **plan_options)
+    elif plan_options:
+        raise TypeError(f"evaluate: {sorted(plan_options)} are EvalPlan fields; give them in the plan")
+    subjects, scales, cycles = list(plan.subjects), plan.mass_scales, plan.cycles
+    env_cfg = plan_env_config(policy.env_config, plan.reset)
+    rollouts = run_plan(policy, plan, log)
 
     records: dict[tuple[str, float, str], Record] = {}
     for r in rollouts:
@@ -221,7 +160,7 @@ def evaluate(
                 height_coeffs=None if hc is None else np.asarray(hc, np.float64),
             )
     results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
-    results["protocol"]["deterministic_reset"] = deterministic_reset
+    results["protocol"]["deterministic_reset"] = plan.reset == "deterministic"
     results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))}
     results["rig"] = rig_summary(env_cfg)
     by_id = {s.subject_id: s for s in subjects}

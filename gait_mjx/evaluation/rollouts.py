@@ -107,14 +107,16 @@ def run_rollouts(
     record_qpos: bool = True,
     act_factory: Callable[[list[str]], Callable] | None = None,
     combinations: Sequence[int] | None = None,
+    share_equal: bool = False,
 ) -> Rollout:
     """Run every env combination under each controller (and gain set, and seed) for ``n_steps`` steps.
 
     ``act_fn(obs [B, obs_size]) -> action [B, act_size]`` (jit-able; None = zero action everywhere).
     ``gains``: list of (kp [n_act], kd [n_act]) arrays; None = the env's own.
     ``seeds``: reset keys (only matter with a noisy reset).
-    ``combinations``: env combination indices (subject-major over subjects x mass scales) to run; None =
-    all, through ``env.randomization_fn``.
+    ``combinations``: env combination indices (subject-major over subjects x mass scales) to run; None = all.
+    ``share_equal``: system leaves equal across the env's combinations are passed once, unbatched (the
+    training's layout, ``env.randomization_fn``), else every leaf per slot (``env.slot_sys``).
     ``act_factory(slot_subject_ids) -> act_fn``: instead of ``act_fn``, for policies that act per subject
     (one actor per subject); it gets the subject id of every slot.
     """
@@ -140,14 +142,7 @@ def run_rollouts(
     ctrl = (slot // n) % C
     gidx = (slot // (n * C)) % G
     sidx = slot // (n * C * G)
-    if combinations is None:  # the env's own batching (slot i -> combination i % n)
-        fn = env.randomization_fn(N)
-        if fn is None:
-            sys_v, in_axes = env.sys, None
-        else:
-            sys_v, in_axes = fn(env.sys)
-    else:  # an explicit list of combinations: their systems slot by slot
-        sys_v, in_axes = env.slot_sys(comb)
+    sys_v, in_axes = env.slot_sys(comb, share_equal=share_equal)
     mask = jnp.asarray([1.0 if controllers[c] == "policy" else 0.0 for c in ctrl], jnp.float32)[:, None]
     if getattr(env, "uses_feedforward", False):  # plain PD slots run without the feedforward torque
         ff_on = jnp.asarray([0.0 if controllers[c] == "pd" else 1.0 for c in ctrl], jnp.float32)

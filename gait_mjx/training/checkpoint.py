@@ -210,19 +210,17 @@ class Checkpointer:
     def where(self, epoch: int) -> str:
         return f"{checkpoint_dir(self.run_dir)}/{epoch}"
 
-    def read_meta(self, epoch: int) -> dict:
-        """The meta item of ``epoch`` (DamagedCheckpointError if it cannot be read)."""
+    def read_meta(self, epoch: int | None = None, warn: Callable[[str], None] = _warn) -> dict | None:
+        """The meta item of ``epoch`` (DamagedCheckpointError if it cannot be read); without ``epoch``, that of
+        the newest checkpoint whose meta can be read (damaged newer ones reported through ``warn``; None
+        without checkpoints). The state is verified only when it is restored."""
+        if epoch is None:
+            steps = self.manager.all_steps()
+            return newest_intact(steps, self.read_meta, self.where, warn)[1] if steps else None
         try:
             return self.manager.restore(epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as e:
             raise _damage(self.where(epoch), e) from None
-
-    def latest_meta(self, warn: Callable[[str], None] = _warn) -> dict | None:
-        """The meta of the newest checkpoint whose meta can be read (None without checkpoints)."""
-        steps = self.manager.all_steps()
-        if not steps:
-            return None
-        return newest_intact(steps, self.read_meta, self.where, warn)[1]
 
     def latest_epoch(self) -> int | None:
         return self.manager.latest_step()

@@ -277,28 +277,18 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
     """``gait-mjx train --sweep ...``: plan and check everything, then train each program in turn."""
     import jax
 
-    from gait_mjx.config import save_config
-    from gait_mjx.data.reference import default_reference_path, load_references, save_references
-    from gait_mjx.training.checkpoint import Checkpointer
-    from gait_mjx.configs import build_config, default_config_name
-    from gait_mjx.training.config import config_fingerprint
-    from gait_mjx.training.logging import RunLogger
-    from gait_mjx.training.loop import Budget, train_loop
-    from gait_mjx.training.quality import make_quality_probe
     from gait_mjx.training.run import make_trainer
+    from gait_mjx.training.run_dir import RunDir, budget_of, run_meta
 
     if args.resume or args.resume_if_exists:
         raise SweepError("--sweep / --seeds start new runs; --resume is not supported for sweeps")
     if args.per_subject:
         raise SweepError("--sweep with --per-subject: not supported (each member is one shared training of all subjects)")
-    name = args.config or default_config_name()
-    run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir = RunDir.for_command(args.run_dir, args.config, prefix="sweep-").path
     if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise SweepError(f"--run-dir {run_dir} exists and is not an empty folder; choose another (nothing was overwritten)")
-    cfg = build_config(args.config, overrides)
+    cfg, subjects, ref_path = RunDir(run_dir).config_and_subjects(False, args.config, overrides, args.reference)
     plan = plan_sweep(cfg, list(args.sweep or []), args.seeds)
-    ref_path = pathlib.Path(args.reference) if args.reference else default_reference_path()
-    subjects = load_references(ref_path, list(cfg.run.subjects) or None)
     trainers = [make_trainer(p.config, subjects, hparams=p.hparams or None, num_trainings=len(p.members)) for p in plan.programs]
     sizes = check_fits(trainers, device_memory_bytes())
     n = sum(len(p.members) for p in plan.programs)
@@ -310,32 +300,17 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
     walls = []
     for prog, trainer, size in zip(plan.programs, trainers, sizes):
         t_prog = time.monotonic()
-        d = run_dir / f"program_{prog.index}"
-        d.mkdir(parents=True, exist_ok=False)
-        dirs.append(d)
-        save_config(prog.config, d / "config.json")
-        save_references(d / "reference.json", subjects, source=str(ref_path))
-        (d / "members.json").write_text(json.dumps([{"member": m.index, "values": m.values, "seed": m.seed} for m in prog.members], indent=2, default=str))
+        d = RunDir(run_dir / f"program_{prog.index}")
+        d.path.mkdir(parents=True, exist_ok=False)
+        dirs.append(d.path)
         pcfg = prog.config
-        budget = Budget(total_env_steps=pcfg.run.total_env_steps, max_episodes=pcfg.run.max_episodes, stop_return=pcfg.run.stop_return,
-                        window=pcfg.ddpg.episode_window, minutes=pcfg.run.minutes if args.minutes is None else args.minutes)
+        d.write_inputs(pcfg, subjects, ref_path)
+        (d.path / "members.json").write_text(json.dumps([{"member": m.index, "values": m.values, "seed": m.seed} for m in prog.members], indent=2, default=str))
         print(f"program {prog.index}: {', '.join(prog.overrides) or 'base config'}; {len(prog.members)} vmapped trainings, "
               f"state {size / 2**20:.0f} MiB")
-        ts = trainer.init(seeds=[m.seed for m in prog.members])
-        probe = make_quality_probe(pcfg, subjects, trainer) if pcfg.run.eval_every_epochs > 0 else None
-        ck = Checkpointer(d, pcfg.run.keep_checkpoints, pcfg.run.checkpoint_buffer)
-        logger = RunLogger(d, budget.total_env_steps, trainer.env_steps(ts), progress=not args.no_progress)
-        meta = {"fingerprint": config_fingerprint(pcfg), "config_name": pcfg.name, "observation_size": trainer.observation_size,
-                "action_size": trainer.action_size, "num_trainings": trainer.num_trainings, "sweep_members": len(prog.members),
-                "subjects": [s.subject_id for s in subjects]}
-        setup = (time.monotonic() - t_launch) if prog.index == 0 else (time.monotonic() - t_prog)
-        try:
-            res = train_loop(trainer, ts, ck, logger, budget, start_epoch=0, log_every=pcfg.run.log_every_epochs,
-                             checkpoint_every=pcfg.run.checkpoint_every_epochs, meta=meta, quality=probe,
-                             eval_every=pcfg.run.eval_every_epochs, setup_s=setup)
-        finally:
-            logger.close()
-            ck.close()
+        res = d.train(trainer, pcfg, subjects, budget_of(pcfg, args.minutes), ts=trainer.init(seeds=[m.seed for m in prog.members]),
+                      meta=run_meta(pcfg, trainer, subjects, sweep_members=len(prog.members)), progress=not args.no_progress,
+                      launched=t_launch if prog.index == 0 else t_prog)
         walls.append(res.wall_s)
         print(f"program {prog.index}: {'finished' if res.finished else 'stopped'}: {res.reason} (epoch {res.epoch}, {res.env_steps} env steps per training)")
     rows = member_rows(plan, dirs)

@@ -27,9 +27,9 @@ def test_table_pools_seeds_and_writes_files(tmp_path):
 
 def test_gain_factors_must_be_non_negative():
     with pytest.raises(S.RolloutError, match="kp scale"):
-        S._check_factors("kp scale", [1.0, -1.0])
+        S.check_factors("kp scale", [1.0, -1.0])
     with pytest.raises(S.RolloutError, match="at least one"):
-        S._check_factors("kd scale", [])
+        S.check_factors("kd scale", [])
 
 
 def test_table_with_walkers_without_stable_cycles():

@@ -1,0 +1,195 @@
+"""What an evaluation runs, and the one function that runs it: ``run_plan(policy, plan)``.
+
+    plan = eval_plan(subjects, trained_ids, mass_scales=(0.95, 1.0, 1.05))      # what gait-mjx eval runs
+    plan = sweep_plan(subjects, kp_scales=(1, 2), kd_scales=(1,), seeds=(0,))    # what gait-mjx sweep runs
+    rollouts = run_plan(policy, plan)        # one Rollout per harmonic count (one compiled program each)
+
+``policy`` is anything with ``act(obs) -> action`` (batched, jit-able; None: no policy, PD alone),
+``observation_size`` (None: not checked), ``env_config`` and ``subjects``: the trainer's ``TrainedPolicy``
+(``evaluate.load_run``), a test's ``SimplePolicy``, or ``pd_only(env_config)``.
+
+A plan is subjects x link-mass scales x PD gain sets x reset seeds under a set of controllers, for a number
+of control steps; every axis is a batching axis of one vmapped rollout (``rollouts.run_rollouts``).
+``gait-mjx eval`` turns its rollouts into the report (``evaluate.evaluate``), ``gait-mjx sweep`` into one
+row per walker (``sweep.sweep``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from gait_mjx.evaluation.metrics import CycleConfig
+from gait_mjx.evaluation.rollouts import (
+    CONTROLLERS,
+    Rollout,
+    RolloutError,
+    check_mass_scales,
+    eval_env_config,
+    policy_act_factory,
+    rollout_steps,
+    run_rollouts,
+)
+
+NOMINAL = 1.0
+RESETS = ("deterministic", "noisy", "training")
+
+
+class EvaluationError(ValueError):
+    """An evaluation that cannot run as asked (no checkpoint, incompatible subjects, bad option)."""
+
+
+@dataclasses.dataclass
+class SimplePolicy:
+    """A policy given by a function (tests; evaluating PD before a run exists)."""
+
+    act: Callable | None
+    observation_size: int | None
+    env_config: Any
+    subjects: list
+    name: str = "simple"
+
+
+def pd_only(env_config, subjects: Sequence = ()) -> SimplePolicy:
+    """No policy: only the PD controllers run (``gait-mjx sweep`` without a run, e.g. to tune gains)."""
+    return SimplePolicy(act=None, observation_size=None, env_config=env_config, subjects=list(subjects), name="pd")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalPlan:
+    """What to run: every subject x mass scale (but ``nominal_only`` subjects at 1.0 alone) x gain set x seed,
+    under each controller, for ``n_steps`` control steps."""
+
+    subjects: tuple
+    mass_scales: tuple[float, ...] = (NOMINAL,)
+    nominal_only: frozenset = frozenset()  # subject ids run at the nominal mass only (held out: generalisation)
+    gain_scales: tuple[tuple[float, float], ...] | None = None  # (kp, kd) factors on the env's gains; None: its own
+    seeds: tuple[int, ...] = (0,)
+    controllers: tuple[str, ...] | None = None  # None: policy and pd (+ pd_ff with a feedforward)
+    n_steps: int | None = None  # None: enough for the cycles of the slowest subject (rollouts.rollout_steps)
+    cycles: CycleConfig = CycleConfig()
+    reset: str = "deterministic"  # phase 0, no noise | "noisy": phase 0, the config's noise | "training": as trained
+    record_qpos: bool = True  # (for the video)
+    # walkers share the system leaves equal across combinations (the training's layout, randomization_fn), else
+    # every leaf is per slot (eval's and the in-training probe's layout: plain PD agrees between them to the bit);
+    # the two round differently in the last bit, which contacts amplify over a rollout
+    share_equal: bool = False
+
+    def __post_init__(self):
+        if not self.subjects:
+            raise EvaluationError("no subjects to evaluate")
+        if self.reset not in RESETS:
+            raise EvaluationError(f"reset {self.reset!r}: expected one of {RESETS}")
+        if self.n_steps is not None and int(self.n_steps) < 1:
+            raise RolloutError(f"--steps {self.n_steps}: control steps per rollout must be >= 1 (omit it for enough for the cycles)")
+        for c in self.controllers or ():
+            if c not in CONTROLLERS:
+                raise RolloutError(f"unknown controller {c!r}; expected one of {CONTROLLERS}")
+
+
+def eval_plan(subjects: Sequence, trained_ids: Sequence[str] = (), mass_scales: Sequence[float] | None = None,
+              cycles: CycleConfig = CycleConfig(), n_steps: int | None = None, deterministic_reset: bool = True) -> EvalPlan:
+    """``gait-mjx eval``'s plan: the trained subjects at every mass scale (robustness; the nominal one always
+    added, default ``default_mass_scales()``), the others (held out) at the nominal one; policy, plain PD
+    and PD + feedforward."""
+    if not subjects:
+        raise EvaluationError("no subjects to evaluate")
+    scales = check_mass_scales(default_mass_scales() if mass_scales is None else mass_scales)
+    if NOMINAL not in scales:
+        scales = tuple(sorted(scales + (NOMINAL,)))
+    trained = set(trained_ids)
+    held_out = frozenset(s.subject_id for s in subjects if trained and s.subject_id not in trained)
+    return EvalPlan(tuple(subjects), scales, held_out, cycles=cycles, n_steps=n_steps,
+                    reset="deterministic" if deterministic_reset else "training")
+
+
+def sweep_plan(subjects: Sequence, controllers: Sequence[str] = ("policy", "pd"), mass_scales: Sequence[float] = (NOMINAL,),
+               kp_scales: Sequence[float] = (1.0,), kd_scales: Sequence[float] = (1.0,), seeds: Sequence[int] = (0,),
+               cycles: CycleConfig = CycleConfig(), n_steps: int | None = None, noisy_reset: bool = False) -> EvalPlan:
+    """``gait-mjx sweep``'s plan: every subject x mass scale x (kp, kd) factor pair x seed; the training's layout."""
+    kp = check_factors("kp scale", kp_scales)
+    kd = check_factors("kd scale", kd_scales)
+    return EvalPlan(tuple(subjects), check_mass_scales(mass_scales), gain_scales=tuple((a, b) for a in kp for b in kd),
+                    seeds=tuple(int(s) for s in seeds), controllers=tuple(controllers), n_steps=n_steps, cycles=cycles,
+                    reset="noisy" if noisy_reset else "deterministic", record_qpos=False, share_equal=True)
+
+
+def check_factors(name: str, values: Sequence[float]) -> tuple[float, ...]:
+    out = []
+    for v in values:
+        f = float(v)
+        if not np.isfinite(f) or f < 0:
+            raise RolloutError(f"{name}: {v!r} must be a factor >= 0 on the env's gains")
+        out.append(f)
+    if not out:
+        raise RolloutError(f"{name}: give at least one factor")
+    return tuple(out)
+
+
+DEFAULT_MASS_SCALES_CPU = (0.9, 0.95, 1.0, 1.05, 1.1)
+DEFAULT_MASS_SCALES_GPU = (0.9, 0.925, 0.95, 0.975, 1.0, 1.025, 1.05, 1.075, 1.1)
+
+
+def default_mass_scales() -> tuple[float, ...]:
+    import jax
+
+    return DEFAULT_MASS_SCALES_GPU if jax.default_backend() == "gpu" else DEFAULT_MASS_SCALES_CPU
+
+
+def plan_env_config(env_config, reset: str):
+    """The env config the plan's rollouts run on (``EvalPlan.reset``)."""
+    if reset == "training":
+        return env_config
+    cfg = eval_env_config(env_config, deterministic_reset=True)
+    if reset == "noisy":
+        cfg = dataclasses.replace(cfg, reset=dataclasses.replace(env_config.reset, random_phase=False))
+    return cfg
+
+
+def groups_by_harmonics(subjects: Sequence) -> list[list]:
+    """Subjects grouped by their reference's harmonic count (one env, one compiled program per group)."""
+    g: dict[int, list] = {}
+    for s in subjects:
+        g.setdefault(s.harmonics, []).append(s)
+    return list(g.values())
+
+
+def check_compatible(env, policy) -> None:
+    if policy.observation_size is not None and int(env.observation_size) != int(policy.observation_size):
+        raise EvaluationError(
+            f"subjects {[s.subject_id for s in env.subjects]}: the env gives observations of size {env.observation_size}, "
+            f"the policy takes {policy.observation_size} (a different env config, e.g. driven ankles); evaluate them "
+            f"with a policy trained on a matching env"
+        )
+
+
+def run_plan(policy, plan: EvalPlan, log: Callable[[str], None] = print, prefix: str = "eval") -> list[Rollout]:
+    """The plan's rollouts of ``policy``: one ``Rollout`` (slots with subject, mass scale, controller, gain set
+    and seed) per harmonic count of the subjects."""
+    from gait_mjx.envs.walker_env import WalkerEnv
+
+    env_cfg = plan_env_config(policy.env_config, plan.reset)
+    act_factory = None if policy.act is None else policy_act_factory(policy)
+    out = []
+    for group in groups_by_harmonics(plan.subjects):
+        env = WalkerEnv(env_cfg, group, plan.mass_scales)
+        check_compatible(env, policy)
+        combos = [c for c, (si, k) in enumerate(env.combinations) if k == NOMINAL or group[si].subject_id not in plan.nominal_only]
+        steps = int(plan.n_steps) if plan.n_steps else rollout_steps([s.stride_time_s for s in group], env.dt, plan.cycles)
+        ctrls = plan.controllers or (("policy", "pd") + (("pd_ff",) if env.uses_feedforward else ()))
+        gains = None
+        if plan.gain_scales is not None:
+            kp, kd = np.asarray(env.sys.kp), np.asarray(env.sys.kd)
+            gains = [(kp * a, kd * b) for a, b in plan.gain_scales]
+        axes = "".join(f" x {n} {what}" for n, what in ((len(gains or ()), "gain sets"), (len(plan.seeds), "seeds")) if n > 1)
+        walkers = len(combos) * len(ctrls) * len(gains or (None,)) * len(plan.seeds)
+        log(f"{prefix}: {len(group)} subject(s), {len(combos)} subject x mass-scale combinations x {len(ctrls)} controllers{axes} = "
+            f"{walkers} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
+        t0 = time.time()
+        out.append(run_rollouts(env, None, steps, controllers=ctrls, gains=gains, seeds=plan.seeds, record_qpos=plan.record_qpos,
+                                act_factory=act_factory, combinations=combos, share_equal=plan.share_equal))
+        log(f"{prefix}: rollouts done in {time.time() - t0:.1f} s")
+    return out
