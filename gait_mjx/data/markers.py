@@ -33,10 +33,6 @@ class FormatError(DataError):
     """A file that is not what its extension says, truncated, empty or in unknown units."""
 
 
-SIDES = ("right", "left")
-EVENT_KINDS = ("strike", "off")
-
-
 @dataclasses.dataclass(frozen=True)
 class GaitEvent:
     """A foot strike or foot off of one side at ``time_s`` (s from the first frame)."""

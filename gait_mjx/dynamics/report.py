@@ -25,7 +25,7 @@ REGULATION_STARTS = (((0.8, 1.2), (0.0, 0.0)), ((-0.6, 0.1), (2.0, -3.0)), ((1.5
 
 def mujoco_checks(p: tl.TwoLinkParams, segments, n: int = 200, seed: int = 0) -> dict[str, float]:
     """Largest |difference| between the analytic model and MuJoCo C at ``n`` random states."""
-    from gait_mjx.envs import two_link_leg as leg
+    from gait_mjx.dynamics import two_link_leg as leg
 
     rng = np.random.default_rng(seed)
     out = {}

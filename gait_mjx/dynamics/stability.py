@@ -75,7 +75,7 @@ def energy_with_pd_spring(p: tl.TwoLinkParams, q, dq, q_d, kp) -> jax.Array:
 
 
 def _make_model(p: tl.TwoLinkParams, dt: float, friction: bool):
-    from gait_mjx.envs import two_link_leg
+    from gait_mjx.dynamics import two_link_leg
 
     model = two_link_leg.build_model(p, damping=friction, timestep_s=dt, integrator="rk4")
     return model, mujoco.MjData(model)

@@ -45,9 +45,6 @@ from gait_mjx.config import NON_NEGATIVE, POSITIVE, check_numbers
 from gait_mjx.data.reference import JOINTS
 from gait_mjx.envs.anthropometry import BodySegments, Segment
 
-ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
-LEG_JOINTS = ("hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l")
-QPOS_NAMES = ROOT_JOINTS + LEG_JOINTS
 ACTUATED = ("hip_r", "knee_r", "hip_l", "knee_l")
 ACTUATED_WITH_ANKLES = ACTUATED + ("ankle_r", "ankle_l")
 SITES = ("hip", "head", "knee_r", "knee_l", "ankle_r", "ankle_l", "heel_r", "heel_l", "toe_r", "toe_l")

@@ -19,7 +19,6 @@ from gait_mjx.evaluation.metrics import JOINTS, METHOD, TRACKED
 
 COLORS = {"reference": "0.15", "policy": "tab:blue", "pd": "tab:orange"}
 LABELS = {"reference": "reference", "policy": "PD + DDPG residual", "pd": "PD only"}
-UNITS_DEG = True  # angles are plotted in degrees (rad on a twin axis would clutter); files say so
 
 
 def _plt():

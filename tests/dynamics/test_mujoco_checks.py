@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gait_mjx.dynamics import two_link as tl
-from gait_mjx.envs import two_link_leg as leg
+from gait_mjx.dynamics import two_link_leg as leg
 from gait_mjx.envs.anthropometry import body_segments
 
 ATOL = 1e-8  # the target; measured agreement is ~1e-14
