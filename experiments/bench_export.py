@@ -12,7 +12,8 @@ the other calls too and selects the held action, so both kinds cost about the sa
 ``time.perf_counter_ns`` around ``InferenceSession.run`` (Python binding included: an embedded C/C++ caller
 has less overhead); ``--calls`` calls after ``--warmup``; median and 99th percentile in microseconds, per call
 and per control step (the sum of its ``substeps`` calls). The machine is shared, so the 99th percentile
-carries other processes' noise.
+carries other processes' noise (the load average at the end is recorded; run it under ``nice -n -20`` to
+see the graph's own tail rather than the scheduler's).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import pathlib
 import platform
 import sys
@@ -132,7 +134,8 @@ def main(argv=None) -> int:
     doc = {
         "what": "one call of the exported controller (onnxruntime, CPUExecutionProvider, 1 intra-op and 1 inter-op thread, batch 1)",
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "cpu": cpu_name(), "platform": platform.platform(), "onnxruntime": ort.__version__,
+        "cpu": cpu_name(), "cpus": os.cpu_count(), "platform": platform.platform(), "onnxruntime": ort.__version__,
+        "load_average_1_5_15_min_at_end": list(os.getloadavg()), "nice": os.nice(0),
         "budget_us": {"physics_step": 2000.0, "control_period": 10000.0},
         "models": models,
         "fraction_of_budget_p99": {n: {"per_call_of_physics_step": m["per_call"]["p99_us"] / 2000.0,
