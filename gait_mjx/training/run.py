@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gait_mjx.agents.ddpg.networks import make_networks
+from gait_mjx.agents.ddpg.networks import make_inference_fn, make_networks
 from gait_mjx.agents.ddpg.train import DDPGTrainer
 from gait_mjx.config import load_config
 from gait_mjx.data.reference import SubjectReference, load_references
@@ -101,9 +101,10 @@ def load_trained_policy(run_dir) -> TrainedPolicy:
     nets = make_networks(obs_size, act_size, cfg.ddpg.actor_hidden, cfg.ddpg.critic_hidden, cfg.ddpg.actor_last_layer_scale)
     use_norm = cfg.ddpg.normalize_observations
     per_subject = int(meta.get("num_trainings", 1)) > 1
+    make_policy = make_inference_fn(nets)
 
     def one(params, st, obs):
-        return nets.actor_apply(st if use_norm else None, params, obs)
+        return make_policy(params, st if use_norm else None)(obs)
 
     if per_subject:
         def act(obs):

@@ -125,3 +125,30 @@ def test_running_stats_match_numpy():
     z = normalize(st, jnp.asarray(x))
     np.testing.assert_allclose(np.asarray(z).mean(0), 0.0, atol=1e-3)
     np.testing.assert_allclose(np.asarray(z).std(0), 1.0, atol=1e-2)
+
+
+def test_make_losses_binds_the_hyper_parameters_and_one_update_fn_steps_them():
+    """make_losses' losses are the pure losses with the hyper-parameters bound (smoothing only with its key);
+    gradient_update_fn lowers the loss it is given."""
+    import optax
+
+    from gait_mjx.agents.ddpg.train import gradient_update_fn
+
+    nets = make_networks(3, 2, (8,), (8,), twin_critic=True)
+    ka, kc = jax.random.split(jax.random.PRNGKey(0))
+    ap, cp = nets.actor_init(ka), nets.critic_init(kc)
+    k = jax.random.PRNGKey(3)
+    batch = replay.Transition(obs=jax.random.normal(k, (16, 3)), action=jnp.zeros((16, 2)), reward=jnp.ones(16),
+                              next_obs=jax.random.normal(jax.random.PRNGKey(4), (16, 3)), terminal=jnp.zeros(16))
+    critic, actor = losses.make_losses(nets, discount=0.9, reward_scale=2.0, smoothing=True, policy_noise=0.3, noise_clip=0.1)
+    want, _ = losses.critic_loss(cp, nets, None, ap, cp, batch, 0.9, 2.0, k, 0.3, 0.1)
+    assert float(critic(cp, None, ap, cp, batch, k)[0]) == float(want)
+    plain, _ = losses.make_losses(nets, discount=0.9, reward_scale=2.0)  # no smoothing: the key is not drawn
+    assert float(plain(cp, None, ap, cp, batch, k)[0]) == float(losses.critic_loss(cp, nets, None, ap, cp, batch, 0.9, 2.0)[0])
+    assert float(actor(ap, None, cp, batch)[0]) == float(losses.actor_loss(ap, nets, None, cp, batch)[0])
+    opt = optax.adam(1e-2)
+    update = gradient_update_fn(critic, opt)
+    p, s = cp, opt.init(cp)
+    for _ in range(20):
+        p, s, info, gnorm = update(p, s, None, ap, cp, batch, k)
+    assert float(info["critic_loss"]) < float(want) and float(gnorm) > 0

@@ -9,12 +9,18 @@ Actor: ``L = -mean Q(s, mu(s))``.
 
 TD3 (Fujimoto et al. 2018) options: twin critics (the target takes the min of two heads, the actor uses the
 first), target policy smoothing (clipped Gaussian noise on ``mu'(s')``); the actor delay is the trainer's.
+
+``make_losses(networks, discount, ...)`` binds the hyper-parameters once and returns the two losses as
+functions of parameters and data alone (brax's ``training/agents/sac/losses.py`` shape); the trainer's
+``gradient_update_fn(loss, optimizer)`` turns each into one optimiser step.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+from typing import Any, Callable
 
 from gait_mjx.agents.ddpg.networks import DDPGNetworks
 from gait_mjx.agents.ddpg.replay import Transition
@@ -60,6 +66,30 @@ def actor_loss(actor_params, networks: DDPGNetworks, norm, critic_params, batch:
     return loss, {"actor_loss": loss, "action_abs_mean": jnp.mean(jnp.abs(a))}
 
 
+def make_losses(networks: DDPGNetworks, discount: Any, reward_scale: Any = 1.0, smoothing: bool = False,
+                policy_noise: Any = 0.0, noise_clip: Any = 0.5) -> tuple[Callable, Callable]:
+    """``(critic_loss, actor_loss)`` with the hyper-parameters bound (constants, or one training's traced values):
+
+    * ``critic_loss(critic_params, norm, target_actor_params, target_critic_params, batch, key=None)``; with
+      ``smoothing`` the ``key`` draws TD3's target policy smoothing (``policy_noise``, ``noise_clip``);
+    * ``actor_loss(actor_params, norm, critic_params, batch)``.
+
+    Each returns ``(loss, info)``."""
+
+    def critic(critic_params, norm, target_actor_params, target_critic_params, batch: Transition, key=None):
+        return critic_loss(critic_params, networks, norm, target_actor_params, target_critic_params, batch, discount,
+                           reward_scale, key if smoothing else None, policy_noise, noise_clip)
+
+    def actor(actor_params, norm, critic_params, batch: Transition):
+        return actor_loss(actor_params, networks, norm, critic_params, batch)
+
+    return critic, actor
+
+
 def polyak(target, online, tau: float):
-    """``target <- (1 - tau) target + tau online``, leaf by leaf."""
+    """``target <- (1 - tau) target + tau online``, leaf by leaf.
+
+    This is ``optax.incremental_update(online, target, tau)`` but for the order of the sum, which XLA's fused
+    multiply-add rounds differently in the last bit (measured: different training states after one update);
+    kept so that a seed trains as it did."""
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)

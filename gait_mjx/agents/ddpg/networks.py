@@ -92,6 +92,12 @@ def make_networks(
     )
 
 
-def make_inference_fn(networks: DDPGNetworks) -> Callable[[RunningStats | None, dict, jax.Array], jax.Array]:
-    """The deterministic policy ``(norm, actor_params, obs) -> action`` in [-1, 1]."""
-    return networks.actor_apply
+def make_inference_fn(networks: DDPGNetworks) -> Callable[..., Callable[[jax.Array], jax.Array]]:
+    """``make_policy(actor_params, norm=None) -> policy(obs) -> action`` in [-1, 1]: the deterministic actor with
+    its observation normalisation (``norm``: RunningStats, or None without), the one way to build a policy
+    (brax's ``make_inference_fn``; the trainer's ``policy`` and ``gait_mjx.training.run.load_trained_policy``)."""
+
+    def make_policy(actor_params, norm: RunningStats | None = None) -> Callable[[jax.Array], jax.Array]:
+        return lambda obs: networks.actor_apply(norm, actor_params, obs)
+
+    return make_policy

@@ -24,7 +24,6 @@ truncation), without brax's AutoResetWrapper (which would hand the reset observa
 from __future__ import annotations
 
 import contextlib
-import functools
 from typing import Any, Callable, Sequence
 
 import jax
@@ -33,7 +32,7 @@ import optax
 
 from gait_mjx.agents.ddpg import losses, noise, replay
 from gait_mjx.agents.ddpg.config import DDPGConfig
-from gait_mjx.agents.ddpg.networks import DDPGNetworks, init_stats, make_networks, update_stats
+from gait_mjx.agents.ddpg.networks import DDPGNetworks, init_stats, make_inference_fn, make_networks, update_stats
 from gait_mjx.agents.ddpg.train_state import (
     TrainingState,
     init_episode_stats,
@@ -170,15 +169,20 @@ def config_value(cfg: DDPGConfig, name: str) -> float:
     return float(obj)
 
 
-def gradient_step(loss_fn: Callable, optimizer: optax.GradientTransformation, params, opt_state, *args,
-                  lr=None) -> tuple[Any, Any, dict, jax.Array]:
-    """One optimiser step on ``loss_fn(params, *args) -> (loss, info)``: (params, opt_state, info, grad norm).
+def gradient_update_fn(loss_fn: Callable, optimizer: optax.GradientTransformation) -> Callable:
+    """The grad-update-apply sequence of ``loss_fn(params, *args) -> (loss, info)``, written once (brax's
+    ``gradient_update_fn``): ``update(params, opt_state, *args, lr=None) -> (params, opt_state, info, grad norm)``.
     ``lr``: a traced learning rate multiplying the updates (the optimiser then has a unit rate)."""
-    (_, info), grad = jax.value_and_grad(loss_fn, has_aux=True)(params, *args)
-    upd, opt_state = optimizer.update(grad, opt_state, params)
-    if lr is not None:
-        upd = jax.tree.map(lambda u: u * lr, upd)
-    return optax.apply_updates(params, upd), opt_state, info, optax.global_norm(grad)
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+    def update(params, opt_state, *args, lr=None) -> tuple[Any, Any, dict, jax.Array]:
+        (_, info), grad = grad_fn(params, *args)
+        upd, opt_state = optimizer.update(grad, opt_state, params)
+        if lr is not None:
+            upd = jax.tree.map(lambda u: u * lr, upd)
+        return optax.apply_updates(params, upd), opt_state, info, optax.global_norm(grad)
+
+    return update
 
 
 class DDPGTrainer:
@@ -287,10 +291,8 @@ class DDPGTrainer:
         return jax.eval_shape(self._init, key, self.sys_v)
 
     def policy(self, ts: TrainingState) -> Callable[[jax.Array], jax.Array]:
-        norm = ts.normalizer if self.cfg.normalize_observations else None
-        params = ts.actor_params
-        apply = self.networks.actor_apply
-        return jax.jit(lambda obs: apply(norm, params, obs))
+        """The deterministic actor of ``ts`` (jitted; ``networks.make_inference_fn``)."""
+        return jax.jit(make_inference_fn(self.networks)(ts.actor_params, self._norm(ts)))
 
     def env_steps(self, ts: TrainingState) -> int:
         """Environment steps of all walkers (per training)."""
@@ -352,27 +354,32 @@ class DDPGTrainer:
     LEARNER_FIELDS = ("actor_params", "critic_params", "target_actor_params", "target_critic_params",
                        "actor_opt_state", "critic_opt_state", "updates")
 
+    def _update_fns(self, hp: dict) -> tuple[Callable, Callable]:
+        """(critic update, actor update) of one training: its losses with the hyper-parameters bound
+        (``losses.make_losses``; traced values where swept), each as one ``gradient_update_fn``."""
+        smoothing = self.cfg.policy_noise > 0 or "policy_noise" in self.swept
+        critic_loss, actor_loss = losses.make_losses(
+            self.networks, discount=self._h("discount", hp), reward_scale=self._h("reward_scale", hp),
+            smoothing=smoothing, policy_noise=self._h("policy_noise", hp) if smoothing else 0.0,
+            noise_clip=self._h("noise_clip", hp) if smoothing else 0.5)
+        return gradient_update_fn(critic_loss, self.critic_opt), gradient_update_fn(actor_loss, self.actor_opt)
+
     def _update(self, learner: dict, key, buffer, norm, hp: dict) -> tuple[dict, dict]:
         """One critic update, then (every ``policy_delay`` critic updates) the actor and the Polyak targets."""
-        cfg, nets = self.cfg, self.networks
-        smooth = cfg.policy_noise > 0 or "policy_noise" in self.swept
-        if smooth:
+        cfg = self.cfg
+        critic_update, actor_update = self._update_fns(hp)
+        k_smooth = None
+        if cfg.policy_noise > 0 or "policy_noise" in self.swept:  # TD3's target smoothing draws its own key
             key, k_smooth = jax.random.split(key)
-            td3 = dict(key=k_smooth, policy_noise=self._h("policy_noise", hp), noise_clip=self._h("noise_clip", hp))
-        else:
-            td3 = {}
         batch = replay.sample(buffer, key, cfg.batch_size)
         tau = self._h("tau", hp)
-        critic_loss = functools.partial(losses.critic_loss, discount=self._h("discount", hp),
-                                        reward_scale=self._h("reward_scale", hp), **td3)
-        critic_params, copt, cinfo, cnorm = gradient_step(
-            critic_loss, self.critic_opt, learner["critic_params"], learner["critic_opt_state"], nets, norm,
-            learner["target_actor_params"], learner["target_critic_params"], batch, lr=hp.get("critic_lr"))
+        critic_params, copt, cinfo, cnorm = critic_update(
+            learner["critic_params"], learner["critic_opt_state"], norm, learner["target_actor_params"],
+            learner["target_critic_params"], batch, k_smooth, lr=hp.get("critic_lr"))
 
         def actor_and_targets(_):
-            actor_params, aopt, ainfo, anorm = gradient_step(
-                losses.actor_loss, self.actor_opt, learner["actor_params"], learner["actor_opt_state"], nets, norm,
-                critic_params, batch, lr=hp.get("actor_lr"))
+            actor_params, aopt, ainfo, anorm = actor_update(
+                learner["actor_params"], learner["actor_opt_state"], norm, critic_params, batch, lr=hp.get("actor_lr"))
             return (actor_params, aopt, losses.polyak(learner["target_actor_params"], actor_params, tau),
                     losses.polyak(learner["target_critic_params"], critic_params, tau), ainfo, anorm)
 
