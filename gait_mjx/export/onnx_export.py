@@ -63,8 +63,10 @@ def _need(module: str):
 
 
 def to_onnx_model(fn: Callable, names: Sequence[str], shapes: Sequence[tuple], model_name: str = "walker_controller"):
-    """jax2onnx's conversion of ``fn`` (an onnx.ModelProto); its optional plugins' import warnings silenced."""
-    logging.getLogger("jax2onnx").setLevel(logging.ERROR)
+    """jax2onnx's conversion of ``fn`` (an onnx.ModelProto); its optional plugins' import warnings and onnx_ir's
+    notes on untyped shape constants silenced."""
+    for name in ("jax2onnx", "onnx_ir"):
+        logging.getLogger(name).setLevel(logging.ERROR)
     j2o = _need("jax2onnx")
     return j2o.to_onnx(fn, [tuple(s) for s in shapes], model_name=model_name, opset=OPSET, input_names=list(names),
                        output_names=[o[0] for o in C.OUTPUTS])
