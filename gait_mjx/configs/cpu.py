@@ -10,7 +10,9 @@ steps (~7 minutes after ~1 minute of compilation on 2 free cores) and a 12-minut
 loop, compilation included, as a guard on a loaded machine (a capped run leaves a checkpoint; `make train`
 continues it). TD3's critic (two Q heads, target smoothing 0.2 clipped at 0.5, actor every 2nd update) and
 exploration sigma 0.1: with the plain DDPG critic the actor saturated and the residual made the knee worse
-than PD (docs/training.md, "Learning per second").
+than PD (docs/training.md, "Learning per second"). The walkers are spread over the link-mass scales 0.95, 1,
+1.05 of each subject (as the gpu config's): trained at the nominal mass only, the policy's worst hip RMSE
+under +-5 % mass rose by 33 % (docs/training.md).
 """
 
 import dataclasses
@@ -32,6 +34,6 @@ def config() -> TrainConfig:
             return_window=100,
             twin_critic=True, policy_delay=2, policy_noise=0.2, noise_clip=0.5,  # TD3's critic (docs/training.md)
         ),
-        run=RunConfig(total_env_steps=1_000_000, max_episodes=0, stop_return=None, minutes=12.0,
-                      checkpoint_every_epochs=50, keep_checkpoints=2, checkpoint_buffer=True),
+        run=RunConfig(mass_scales=(0.95, 1.0, 1.05), total_env_steps=1_000_000, max_episodes=0, stop_return=None,
+                      minutes=12.0, checkpoint_every_epochs=50, keep_checkpoints=2, checkpoint_buffer=True),
     )

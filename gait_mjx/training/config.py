@@ -107,9 +107,12 @@ def rehab_env_config() -> WalkerEnvConfig:
       cycle a stride; docs/envs.md), so that the residual is measured against the stiffest PD that tracks
       best, not a weakened one.
     * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
-      MuJoCo C twin (6 iterations, 10 harmonics; gait_mjx/envs/feedforward.py): PD + feedforward alone cuts
-      plain PD's error by 47-85 % on 4 of the 5 subjects (docs/envs.md). The residual (15 N*m per unit
-      action) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside plain PD.
+      MuJoCo C twin (gait_mjx/envs/feedforward.py): 4 harmonics, ILC gain 0.25, 8 iterations of 10 s each
+      scored after 3 s. PD + feedforward alone is 77 % / 64 % (hip / knee) below plain PD at plain PD's
+      torque rate (experiments/feedforward_choice.py, docs/envs.md); 10 harmonics tracked no better and
+      were a third rougher, and the 5 s window kept a gait-changing iteration for 2014007. The residual
+      (5 N*m per unit action: what is left to correct is small; 15 N*m tracked worse and was rougher,
+      docs/training.md) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside plain PD.
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
       is largest near the errors left by that PD, 0.01-0.03 rad), an action-rate penalty ``p_smooth``
       (20 per s) for a smooth residual, and a residual-size penalty ``p_residual`` (5 per s): without it the
@@ -129,7 +132,8 @@ def rehab_env_config() -> WalkerEnvConfig:
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
         control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
-                                    residual_scale_nm=15.0, feedforward_iterations=6),
+                                    residual_scale_nm=5.0, feedforward_iterations=8, feedforward_harmonics=4,
+                                    feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
                                    p_smooth=20.0, p_residual=5.0),
     )

@@ -1,0 +1,109 @@
+"""Which feedforward (ILC) setting: PD + feedforward with no residual, per subject, tracking against smoothness.
+
+    JAX_PLATFORMS=cpu .venv/bin/python experiments/feedforward_choice.py [--subjects ID ...] [--seconds 12]
+
+For each setting (harmonics, ILC gain, iterations, learning window / transient) the feedforward is learnt
+as the env learns it (``WalkerEnv`` with those ``env.control.feedforward_*`` keys, the named configs' rig,
+the evaluation's deterministic phase-0 reset), then the MuJoCo C twin runs PD + feedforward with a zero
+residual for ``--seconds`` and reports hip / knee RMSE (rad, after 2 s) and the torque-rate RMS (N*m/s, of
+the applied torque sampled at the control rate, as ``gait-mjx eval`` computes it), beside plain PD.
+Writes experiments/results/feedforward_choice_<device>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+SETTINGS = (  # (harmonics, gain, iterations, window_s, transient_s)
+    (10, 0.5, 6, 5.0, 2.0),  # the named configs' setting before this measurement
+    (6, 0.5, 6, 5.0, 2.0),
+    (4, 0.5, 6, 5.0, 2.0),
+    (4, 0.25, 8, 10.0, 3.0),
+    (3, 0.25, 8, 10.0, 3.0),
+    (2, 0.25, 8, 10.0, 3.0),
+)
+
+
+def run_pd(env, c, start, ff, seconds: float, transient_s: float = 2.0) -> dict:
+    import numpy as np
+
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    w = CWalker(env, c)
+    w.set_state(start)
+    w.set_feedforward(ff)
+    hk, hr = np.asarray(env.layout.tracked_qpos), np.asarray(env.layout.tracked_ref)
+    taus, errs = [], []
+    for _ in range(int(round(seconds / env.dt))):
+        taus.append(w.control_step(np.zeros(env.action_size)))
+        errs.append(w.data.qpos[hk] - w.reference_q()[hr])
+    k = int(round(transient_s / env.dt))
+    tau, e = np.asarray(taus)[k:], np.asarray(errs)[k:]
+    rm = np.sqrt(np.mean(e**2, axis=0))
+    return {"hip_rmse_rad": float(rm[[0, 2]].mean()), "knee_rmse_rad": float(rm[[1, 3]].mean()),
+            "torque_rate_rms_nm_per_s": float(np.sqrt(np.mean((np.diff(tau, axis=0) / env.dt) ** 2))),
+            "finite": bool(np.all(np.isfinite(e)))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--subjects", nargs="+", default=None, help="subject ids (default: the shipped default set)")
+    ap.add_argument("--seconds", type=float, default=12.0, help="simulated seconds of each check rollout")
+    ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
+    args = ap.parse_args(argv)
+
+    import jax
+
+    from gait_mjx.config import apply_overrides
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.evaluation.rollouts import eval_env_config
+    from gait_mjx.training.config import rehab_env_config
+
+    subjects = load_references(default_reference_path(), args.subjects)
+    base = eval_env_config(rehab_env_config())
+    plain = WalkerEnv(apply_overrides(base, ["control.feedforward_iterations=0"]), subjects, (1.0,))
+    reset = jax.jit(plain.reset_with_sys)
+    starts = [reset(plain.combination_sys(c), jax.random.PRNGKey(0)) for c in range(len(subjects))]
+    rows = []
+    for c, s in enumerate(subjects):
+        rows.append({"subject": s.subject_id, "controller": "pd", **run_pd(plain, c, starts[c], None, args.seconds)})
+        print(json.dumps(rows[-1]), flush=True)
+    for h, g, it, win, tr in SETTINGS:
+        keys = [f"control.feedforward_harmonics={h}", f"control.feedforward_gain={g}",
+                f"control.feedforward_iterations={it}", f"control.feedforward_window_s={win}",
+                f"control.feedforward_transient_s={tr}"]
+        t0 = time.monotonic()
+        env = WalkerEnv(apply_overrides(base, keys), subjects, (1.0,))
+        learn_s = time.monotonic() - t0
+        for c, s in enumerate(subjects):
+            ff = env.feedforward_coeffs[s.subject_id]
+            res = env.feedforward_results[s.subject_id]
+            rows.append({"subject": s.subject_id, "controller": "pd_ff", "harmonics": h, "gain": g, "iterations": it,
+                         "window_s": win, "transient_s": tr, "best_iteration": res.best_iteration,
+                         "learn_s_all_subjects": learn_s, **run_pd(plain, c, starts[c], ff, args.seconds)})
+            print(json.dumps(rows[-1]), flush=True)
+    dev = jax.devices()[0]
+    slug = (getattr(dev, "device_kind", "") or dev.platform).lower().replace(" ", "_")
+    out = pathlib.Path(args.out) / f"feedforward_choice_{'cpu' if dev.platform == 'cpu' else slug}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    from gait_mjx.io_atomic import write_text
+
+    write_text(out, json.dumps({
+        "what": "PD + feedforward (no residual) per ILC setting on the MuJoCo C twin, against plain PD",
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "check_seconds": args.seconds, "settings": [list(x) for x in SETTINGS], "rows": rows}, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
