@@ -49,7 +49,7 @@ def test_plain_pd_slots_of_a_rollout_have_no_feedforward(ff_env):
 
 
 @pytest.mark.parametrize("override", ["control.feedforward_gain=0", "control.feedforward_iterations=-1",
-                                      "control.feedforward_harmonics=0", "control.feedforward_transient_s=5",
+                                      "control.feedforward_harmonics=0", "control.feedforward_transient_s=60",
                                       "control.feedforward_window_s=0"])
 def test_bad_feedforward_settings_name_the_key(override):
     with pytest.raises(ControlConfigError, match="feedforward"):
