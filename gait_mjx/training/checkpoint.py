@@ -34,6 +34,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from gait_mjx.agents.ddpg.networks import RunningStats
+from gait_mjx.agents.ddpg.sharding import to_host
 
 
 class CheckpointError(ValueError):
@@ -68,13 +69,20 @@ def _manager(run_dir, keep: int = 3, read_only: bool = False) -> ocp.CheckpointM
 
 
 def on_this_device(tree):
-    """ShapeDtypeStructs of ``tree``'s leaves placed on this process's first device: a restore target.
+    """ShapeDtypeStructs of ``tree``'s leaves placed on this process's first device, or laid out as a leaf's
+    own NamedSharding says (a trainer's ``abstract_state()`` on a mesh): a restore target.
 
-    Orbax records each array's device ("cuda:0") and, without a target naming a device, refuses to restore
-    on another one ("topology mismatch"): a run trained on a GPU could not be evaluated or resumed on a
-    CPU. With this target it can, and a CPU run on a GPU as well."""
-    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(tuple(x.shape), x.dtype, sharding=sharding), tree)
+    Orbax records each array's device ("cuda:0") or sharding and, without a target naming one, refuses to
+    restore on another ("topology mismatch"): a run trained on a GPU could not be evaluated or resumed on a
+    CPU. With this target it can, and a CPU run on a GPU as well. The stored arrays are global (Orbax writes
+    every shard of a sharded one), so a checkpoint saved on N devices restores on any other count."""
+    single = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+
+    def target(x):
+        sh = getattr(x, "sharding", None)
+        return jax.ShapeDtypeStruct(tuple(x.shape), x.dtype, sharding=sh if isinstance(sh, jax.sharding.NamedSharding) else single)
+
+    return jax.tree.map(target, tree)
 
 
 def latest_epoch(run_dir) -> int | None:
@@ -90,7 +98,7 @@ def leaf_checksums(tree) -> dict[str, str]:
     flat, _ = jax.tree_util.tree_flatten_with_path(tree)
     out = {}
     for path, x in flat:
-        a = np.ascontiguousarray(np.asarray(jax.device_get(x)))
+        a = np.ascontiguousarray(to_host(x))  # the global array, also when it is spread over devices
         out[jax.tree_util.keystr(path)] = f"{zlib.crc32(a.view(np.uint8).reshape(-1)) & 0xFFFFFFFF:08x}"
     return out
 
@@ -108,7 +116,7 @@ def check_restored(item: str, tree, expected: dict[str, str] | None, where: str,
     if finite:
         flat, _ = jax.tree_util.tree_flatten_with_path(tree)
         for path, x in flat:
-            a = np.asarray(x)
+            a = to_host(x)
             if np.issubdtype(a.dtype, np.floating) and not np.all(np.isfinite(a)):
                 raise DamagedCheckpointError(
                     f"{where}: damaged: '{item}{jax.tree_util.keystr(path)}' holds non-finite values "
@@ -173,7 +181,8 @@ def unflatten_state(target, item: dict):
     out = []
     for i, x in enumerate(flat):
         k = f"{i:05d}"
-        out.append(jax.numpy.asarray(item[k]) if k in item else jax.numpy.zeros(x.shape, x.dtype))
+        sh = getattr(x, "sharding", None)  # a zero-size leaf (not stored) placed as its target says
+        out.append(jax.numpy.asarray(item[k]) if k in item else jax.numpy.zeros(x.shape, x.dtype, device=sh))
     return jax.tree_util.tree_unflatten(treedef, out)
 
 

@@ -13,6 +13,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from gait_mjx.agents.ddpg.sharding import to_host, tree_to_host
 from gait_mjx.training.checkpoint import Checkpointer
 from gait_mjx.training.logging import RunLogger, summarize
 
@@ -68,7 +69,7 @@ def stop_reason(b: Budget, env_steps: int, episodes, episode_return) -> str | No
 
 
 def _host(m: dict) -> dict:
-    return {k: np.asarray(v) for k, v in jax.device_get(m).items()}
+    return tree_to_host(dict(m))
 
 
 def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budget: Budget, *, start_epoch: int,
@@ -83,10 +84,10 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
     meta = dict(meta or {})
     per_epoch = trainer.cfg.steps_per_epoch * trainer.cfg.num_envs * trainer.benv.action_repeat
     epoch = start_epoch
-    epoch_base = start_epoch - int(np.max(jax.device_get(ts.epoch)))  # 0 unless the state's counter was reset
+    epoch_base = start_epoch - int(np.max(to_host(ts.epoch)))  # 0 unless the state's counter was reset
     env_steps = trainer.env_steps(ts)
     t0 = time.monotonic()
-    t_last, steps_last, upd_last = t0, env_steps, int(np.max(jax.device_get(ts.updates)))
+    t_last, steps_last, upd_last = t0, env_steps, int(np.max(to_host(ts.updates)))
     upd_prev = upd_last  # updates before this epoch (losses are checked once there are updates)
     last: dict = {}
     reason, finished = "", False
@@ -103,7 +104,7 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
         if any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree.leaves(ts)):
             logger.write("the state was donated to an unfinished epoch; the last saved checkpoint stays the latest")
             return
-        epoch = int(np.max(jax.device_get(ts.epoch))) + epoch_base
+        epoch = int(np.max(to_host(ts.epoch))) + epoch_base
         env_steps = trainer.env_steps(ts)
         ep, ret = last.get("_episodes", 0), last.get("_episode_return", float("nan"))
         checkpointer.save(epoch, ts, {
@@ -119,7 +120,7 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
             env_steps += per_epoch
             hm = _host(m)
             now = time.monotonic()
-            updates = int(np.max(jax.device_get(ts.updates)))
+            updates = int(np.max(to_host(ts.updates)))
             bad = non_finite_losses(hm, updates > upd_prev)
             if bad:  # this state is not saved: the last good checkpoint stays the latest
                 good = checkpointer.latest_epoch()

@@ -15,6 +15,11 @@ A list of randomization functions (e.g. one per subject, each laying out that su
 walkers) gives independent trainings vmapped in one program (``--per-subject``): every leaf of the
 TrainingState then has a leading training axis.
 
+With ``mesh=sharding.make_mesh(devices, num_trainings)`` the same epoch runs over several devices: walkers and
+the replay buffer split over the mesh's data axis, trainings over its train axis, parameters replicated,
+gradients averaged across devices; the sharded epoch equals the one-device epoch up to the order of float sums
+(``gait_mjx.agents.ddpg.sharding``).
+
 The env's ``sys`` is passed to the jitted functions as an argument (not baked in as a constant), so it can
 differ per training; batching follows brax's ``DomainRandomizationVmapWrapper`` (``randomization_fn(sys) ->
 (sys_v, in_axes)``) and ``EpisodeWrapper`` (``info['steps']``, ``info['truncation']``, ``done`` includes
@@ -30,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from gait_mjx.agents.ddpg import losses, noise, replay
+from gait_mjx.agents.ddpg import losses, noise, replay, sharding
 from gait_mjx.agents.ddpg.config import DDPGConfig
 from gait_mjx.agents.ddpg.networks import DDPGNetworks, init_stats, make_inference_fn, make_networks, update_stats
 from gait_mjx.agents.ddpg.train_state import (
@@ -190,13 +195,19 @@ class DDPGTrainer:
 
     def __init__(self, env, cfg: DDPGConfig, episode_length: int,
                  randomization_fns: Sequence[Callable | None] | Callable | None = None, action_repeat: int = 1,
-                 track_fn: Callable[[Any], jax.Array] | None = None, hparams: dict[str, Sequence[float]] | None = None):
+                 track_fn: Callable[[Any], jax.Array] | None = None, hparams: dict[str, Sequence[float]] | None = None,
+                 mesh: jax.sharding.Mesh | None = None):
         """``randomization_fns``: None or one brax randomization_fn (one training), or a list of them: one
         independent training per entry, vmapped (each fn gives that training's (sys_v, in_axes); the
         in_axes and tree structure must agree).
 
         ``hparams``: {SWEEPABLE name: one value per training}: those hyper-parameters become traced
-        per-training values (a sweep in one program); the others stay the config's constants."""
+        per-training values (a sweep in one program); the others stay the config's constants.
+
+        ``mesh``: a (train, data) ``jax.sharding.Mesh`` (``sharding.make_mesh``) of several devices: the state is
+        laid out over it (``sharding.state_specs``) and the same epoch runs partitioned, with every walker count
+        global (``cfg.num_envs`` walkers in all, split over the data axis). None or a one-device mesh: one
+        device, the program of a single-device run (the mesh's device, else the first)."""
         _check_config(cfg)
         hparams = dict(hparams or {})
         for k in hparams:
@@ -239,8 +250,23 @@ class DDPGTrainer:
         # once (not on every call), and ``epoch`` places the state there, since an uncommitted state
         # (init's output, a fresh buffer) and a committed one (the epoch's own output) would be two cache
         # keys: the second epoch would compile again.
-        self.device = jax.devices()[0]
-        self.sys_v = jax.device_put(self.sys_v, self.device)
+        self.mesh = mesh if mesh is not None and mesh.devices.size > 1 else None
+        # one device of this process's (the mesh's first it holds): where host-side helpers run (the quality probe)
+        self.device = (next(d for d in mesh.devices.flat if d.process_index == jax.process_index())
+                       if mesh is not None else jax.devices()[0])
+        self.num_devices = 1 if self.mesh is None else int(self.mesh.devices.size)
+        if self.mesh is not None:
+            bad = sharding.layout_problems(self.mesh, cfg.num_envs, cfg.buffer_size)
+            if bad:
+                d = sharding.data_size(self.mesh)
+                raise ValueError(f"sharding: {', '.join(f'{k}={v}' for k, v in bad)} not divisible by the data axis "
+                                 f"of {d} devices (a multiple of {d} is needed)")
+        in_axes = self.benv.in_axes
+        if self.mesh is None:
+            self.sys_v = jax.device_put(self.sys_v, self.device)
+        else:
+            self.sys_sharding = sharding.named(self.mesh, sharding.sys_specs(self.sys_v, in_axes, self.batched))
+            self.sys_v = jax.device_put(self.sys_v, self.sys_sharding)
         obs_size = env.observation_size
         if not isinstance(obs_size, int):
             raise ValueError(f"DDPG needs a flat observation vector; the env's observation_size is {obs_size!r}")
@@ -253,13 +279,25 @@ class DDPGTrainer:
         # a traced learning rate multiplies the updates of a unit-rate Adam (the same optimiser state)
         self.actor_opt = _optimizer(1.0 if "actor_lr" in self.swept else cfg.actor_lr, cfg.grad_clip_norm)
         self.critic_opt = _optimizer(1.0 if "critic_lr" in self.swept else cfg.critic_lr, cfg.grad_clip_norm)
-        self.hparams = jax.device_put(self.hparams, jax.devices()[0])
         self.ring = cfg.episode_window + cfg.num_envs  # the newest episode_window survive one step
+        self._batch_sharding = None if self.mesh is None else sharding.batch_sharding(self.mesh, cfg.batch_size)
         init_fn, epoch_fn = self._init_one, self._epoch_one
-        if self.batched:
-            init_fn, epoch_fn = jax.vmap(init_fn), jax.vmap(epoch_fn)
-        self._init = jax.jit(init_fn)
-        self._epoch = jax.jit(epoch_fn, donate_argnums=(0,))
+        if self.batched:  # on a mesh the training axis is split over its "train" axis
+            vmap = jax.vmap if self.mesh is None else (lambda f: jax.vmap(f, spmd_axis_name=sharding.TRAIN))
+            init_fn, epoch_fn = vmap(init_fn), vmap(epoch_fn)
+        if self.mesh is None:
+            self.hparams = jax.device_put(self.hparams, self.device)
+            self._init = jax.jit(init_fn)
+            self._epoch = jax.jit(epoch_fn, donate_argnums=(0,))
+        else:
+            lead = (sharding.TRAIN,) if self.batched else ()
+            self.hparams = jax.device_put(self.hparams, jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec(*lead)))
+            key = jax.random.PRNGKey(0)
+            abstract = jax.eval_shape(init_fn, jax.random.split(key, self.num_trainings) if self.batched else key, self.sys_v)
+            self.state_sharding = sharding.named(self.mesh, sharding.state_specs(abstract, self.batched))
+            replicated = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec())  # metrics: readable by every host
+            self._init = jax.jit(init_fn, out_shardings=self.state_sharding)
+            self._epoch = jax.jit(epoch_fn, out_shardings=(self.state_sharding, replicated), donate_argnums=(0,))
 
     # --- public -------------------------------------------------------------------------------------------
 
@@ -277,8 +315,16 @@ class DDPGTrainer:
         return self._init(key, self.sys_v)
 
     def place(self, ts: TrainingState) -> TrainingState:
-        """``ts`` committed to the trainer's device (a no-op for a state already there)."""
-        return jax.device_put(ts, self.device)
+        """``ts`` committed to the trainer's device, or laid out over its mesh (a no-op for a state already there)."""
+        return jax.device_put(ts, self.device if self.mesh is None else self.state_sharding)
+
+    def empty_buffer(self):
+        """A zero replay buffer of this trainer's shapes, placed as the state's (for a checkpoint saved without one)."""
+        abstract = self.abstract_state().buffer
+        zeros = lambda a: jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), a)  # noqa: E731
+        if self.mesh is None:
+            return jax.device_put(zeros(abstract), self.device)
+        return jax.jit(lambda: zeros(abstract), out_shardings=self.state_sharding.buffer)()
 
     def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
         return self._epoch(self.place(ts), self.sys_v, self.hparams)
@@ -296,7 +342,7 @@ class DDPGTrainer:
 
     def env_steps(self, ts: TrainingState) -> int:
         """Environment steps of all walkers (per training)."""
-        step = jax.device_get(ts.step)
+        step = sharding.to_host(ts.step)
         step = int(step.flat[0]) if hasattr(step, "flat") else int(step)
         return step * self.cfg.num_envs * self.benv.action_repeat
 
@@ -372,6 +418,8 @@ class DDPGTrainer:
         if cfg.policy_noise > 0 or "policy_noise" in self.swept:  # TD3's target smoothing draws its own key
             key, k_smooth = jax.random.split(key)
         batch = replay.sample(buffer, key, cfg.batch_size)
+        if self._batch_sharding is not None:  # data parallel: each device's share of the batch, gradients all-reduced
+            batch = jax.lax.with_sharding_constraint(batch, self._batch_sharding)
         tau = self._h("tau", hp)
         critic_params, copt, cinfo, cnorm = critic_update(
             learner["critic_params"], learner["critic_opt_state"], norm, learner["target_actor_params"],
