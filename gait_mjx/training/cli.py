@@ -2,6 +2,7 @@
 
     gait-mjx train [--config NAME] [--set KEY=VALUE ...] [--subjects ID ...] [--reference FILE]
                    [--run-dir DIR] [--minutes M] [--per-subject] [--resume | --resume-if-exists]
+                   [--devices N] [--distributed]
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ def register(subparsers) -> None:
                    help="train every combination of values (repeatable); scalar keys (learning rates, tau, discount, "
                    "noise) are vmapped in one program, shape-changing keys run as separate programs (gait_mjx/training/sweep.py)")
     p.add_argument("--seeds", type=int, metavar="N", help="with --sweep (or alone): N seeds ddpg.seed+0..N-1 per combination, vmapped")
+    p.add_argument("--devices", type=int, metavar="N", help="use the first N visible devices (default: all): trainings "
+                   "spread over groups of devices, each training's walkers and replay buffer split within a group "
+                   "(docs/training.md, 'Several devices')")
+    p.add_argument("--distributed", action="store_true", help="multi-host: jax.distributed.initialize() from "
+                   "JAX_COORDINATOR_ADDRESS / JAX_NUM_PROCESSES / JAX_PROCESS_ID or the cluster (also GAIT_MJX_DISTRIBUTED=1)")
     p.set_defaults(func=main)
 
 
@@ -70,6 +76,10 @@ def main(args: argparse.Namespace) -> int:
 
     warnings.filterwarnings("ignore", message=".*donated buffers.*")
     _enable_compile_cache()
+    from gait_mjx.training.devices import check_run_dir, describe, initialize_distributed, is_primary, sync
+
+    if initialize_distributed(getattr(args, "distributed", False)):  # before JAX touches a device
+        check_run_dir(args.run_dir)
 
     import jax
     import numpy as np
@@ -93,10 +103,13 @@ def main(args: argparse.Namespace) -> int:
         return 0
 
     t_build = time.monotonic()
-    trainer = make_trainer(cfg, subjects)
+    trainer = make_trainer(cfg, subjects, devices=getattr(args, "devices", None))
     print(f"gait-mjx train: config {cfg.name!r}, {len(subjects)} subject(s) {[s.subject_id for s in subjects]}, "
-          f"{trainer.num_trainings} training(s) x {cfg.ddpg.num_envs} walkers, backend {jax.default_backend()}, run {run.path}")
-    run.write_inputs(cfg, subjects, ref_path, keep_reference=resume)
+          f"{trainer.num_trainings} training(s) x {cfg.ddpg.num_envs} walkers, backend {jax.default_backend()}, "
+          f"{describe(trainer.mesh)}, run {run.path}")
+    sync("gait-mjx train: run folder checked")  # every process decided on the folder as it was
+    if is_primary():  # a multi-host run's inputs and logs are process 0's
+        run.write_inputs(cfg, subjects, ref_path, keep_reference=resume)
     res = run.train(trainer, cfg, subjects, budget, resume_meta=meta, progress=not args.no_progress,
                     launched=t_launch, built=t_build)
     state = "finished" if res.finished else "stopped"

@@ -160,6 +160,10 @@ class QualityProbe:
 
         # committed to the probe's device: an uncommitted state (init's) and a committed one (an epoch's)
         # would be two cache keys, i.e. a second compilation
+        if any(isinstance(x, jax.Array) and not x.is_fully_addressable for x in jax.tree.leaves((actor_params, normalizer))):
+            from gait_mjx.agents.ddpg.sharding import tree_to_host  # a multi-host run: each process evaluates a copy
+
+            actor_params, normalizer = tree_to_host((actor_params, normalizer))
         actor_params, normalizer = jax.device_put((actor_params, normalizer), self.device)
         out = self._program(actor_params, normalizer, self._mask, self._sys_v, self._keys)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}

@@ -51,22 +51,34 @@ def per_subject_randomization_fns(env, num_envs: int) -> list[Callable]:
     return fns
 
 
+def trainings_of(cfg: TrainConfig, subjects: Sequence[SubjectReference], num_trainings: int = 1) -> int:
+    """How many trainings ``make_trainer`` puts in one program (the leading axis of the TrainingState)."""
+    return len(subjects) if cfg.run.per_subject and len(subjects) > 1 else max(1, int(num_trainings))
+
+
 def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=None, hparams: dict | None = None,
-                 num_trainings: int = 1) -> DDPGTrainer:
+                 num_trainings: int = 1, devices: int | None = 1) -> DDPGTrainer:
     """The walker's DDPGTrainer. ``num_trainings`` > 1: that many independent trainings of all subjects in one
-    program (a sweep's members; ``hparams`` = {SWEEPABLE name: one value per training})."""
+    program (a sweep's members; ``hparams`` = {SWEEPABLE name: one value per training}).
+
+    ``devices``: how many of the visible devices it spreads over (``gait_mjx.training.devices.plan_mesh``:
+    trainings over groups of devices, walkers and replay within a group); None: all of them (what
+    ``gait-mjx train`` does without ``--devices``); 1 (the default here): one device."""
+    from gait_mjx.training.devices import plan_mesh
     from gait_mjx.training.quality import check_quality_config
 
     check_quality_config(cfg.run)
-    env = make_env(cfg, subjects) if env is None else env
     n = cfg.ddpg.num_envs
+    mesh = plan_mesh(devices, trainings_of(cfg, subjects, num_trainings), n, cfg.ddpg.buffer_size)
+    env = make_env(cfg, subjects) if env is None else env
     if cfg.run.per_subject and len(subjects) > 1:
         fns = per_subject_randomization_fns(env, n)
     else:
         fns = env.randomization_fn(n)
         if num_trainings > 1:
             fns = [fns] * int(num_trainings)
-    return DDPGTrainer(env, cfg.ddpg, env.config.episode_length_steps, randomization_fns=fns, track_fn=tracking_fn(env), hparams=hparams)
+    return DDPGTrainer(env, cfg.ddpg, env.config.episode_length_steps, randomization_fns=fns, track_fn=tracking_fn(env),
+                       hparams=hparams, mesh=mesh)
 
 
 @dataclasses.dataclass

@@ -37,10 +37,12 @@ def budget_of(cfg, minutes: float | None = None):
 def run_meta(cfg, trainer, subjects: Sequence, **extra: Any) -> dict[str, Any]:
     """What every checkpoint of a run keeps besides the state (the loop adds epoch, steps, wall time)."""
     from gait_mjx.training.config import config_fingerprint, flat_config
+    from gait_mjx.training.devices import mesh_record
 
     return {"fingerprint": config_fingerprint(cfg), "config": flat_config(cfg), "config_name": cfg.name,
             "observation_size": trainer.observation_size, "action_size": trainer.action_size,
-            "num_trainings": trainer.num_trainings, **extra, "subjects": [s.subject_id for s in subjects]}
+            "num_trainings": trainer.num_trainings, **mesh_record(getattr(trainer, "mesh", None)), **extra,
+            "subjects": [s.subject_id for s in subjects]}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,8 +173,7 @@ class RunDir:
         in-training quality probe of ``run.eval_every_epochs``. ``launched``: ``time.monotonic()`` when the
         work of this run began (its log's ``setup_s`` counts from there); ``built``: when building the trainer
         began (announces the compilation with the setup time so far). Returns the LoopResult."""
-        import jax
-
+        from gait_mjx.training.devices import is_primary
         from gait_mjx.training.logging import RunLogger
         from gait_mjx.training.loop import train_loop
         from gait_mjx.training.quality import make_quality_probe
@@ -180,9 +181,8 @@ class RunDir:
         ck = self.checkpointer(cfg)
         try:
             if resume_meta is not None:
-                abstract = trainer.abstract_state()
-                fresh = jax.tree.map(lambda x: jax.numpy.zeros(x.shape, x.dtype), abstract.buffer)
-                ts, saved = ck.restore(abstract, fresh_buffer=fresh)  # the newest intact checkpoint (damaged ones set aside)
+                abstract = trainer.abstract_state()  # on a mesh: the shardings the checkpoint is restored into
+                ts, saved = ck.restore(abstract, fresh_buffer=trainer.empty_buffer())  # the newest intact one (damaged set aside)
                 start_epoch, wall0 = int(saved["epoch"]), float(saved.get("wall_s", 0.0))
                 log(f"resuming from epoch {start_epoch} ({saved['env_steps']} env steps)")
             else:
@@ -191,8 +191,11 @@ class RunDir:
             if built is not None:
                 log(f"compiling the training epoch (first epoch; setup {time.monotonic() - built:.1f} s so far) ...")
             probe = make_quality_probe(cfg, subjects, trainer) if cfg.run.eval_every_epochs > 0 else None
-            logger = RunLogger(self.path, budget.total_env_steps, trainer.env_steps(ts), progress=progress,
-                               resume_epoch=start_epoch)  # one record per epoch: later ones are redone
+            if is_primary():
+                logger = RunLogger(self.path, budget.total_env_steps, trainer.env_steps(ts), progress=progress,
+                                   resume_epoch=start_epoch)  # one record per epoch: later ones are redone
+            else:  # the other processes of a multi-host run train and checkpoint alongside, silently
+                logger = _SilentLogger()
             try:
                 return train_loop(trainer, ts, ck, logger, budget, start_epoch=start_epoch, log_every=cfg.run.log_every_epochs,
                                   checkpoint_every=cfg.run.checkpoint_every_epochs, meta=meta or run_meta(cfg, trainer, subjects),
@@ -202,6 +205,22 @@ class RunDir:
                 logger.close()
         finally:
             ck.close()
+
+
+class _SilentLogger:
+    """RunLogger's interface, writing nothing (processes other than 0 of a multi-host run)."""
+
+    def log(self, record, per_training=None) -> None:
+        pass
+
+    def progress(self, env_steps_delta, record) -> None:
+        pass
+
+    def write(self, text: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 def _same_subjects(given: Sequence, trained: Sequence) -> bool:

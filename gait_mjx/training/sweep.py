@@ -17,6 +17,11 @@ check (``run.eval_every_epochs``; each member is evaluated on all subjects). The
 the quality target, final return) and ``sweep_quality.png`` (hip and knee RMSE of every member against
 wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
 and that each program's training state fits the device's memory.
+
+On several devices (``--devices N``, default all) each program's trainings are spread over groups of
+devices and each training's walkers and replay buffer over the devices of its group
+(``gait_mjx.training.devices.plan_mesh``): 4 members on 8 devices train 2 devices each; the memory check
+is per device.
 """
 
 from __future__ import annotations
@@ -149,20 +154,20 @@ def device_memory_bytes() -> int | None:
 
 
 def state_bytes(trainer) -> int:
-    import jax
-    import numpy as np
+    """The bytes of a program's TrainingState one device holds (all of it on one device; its shards on a mesh)."""
+    from gait_mjx.agents.ddpg.sharding import per_device_bytes
 
-    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(trainer.abstract_state())))
+    return per_device_bytes(trainer.abstract_state())
 
 
 def check_fits(trainers: Sequence, limit: int | None) -> list[int]:
-    """Each program's TrainingState bytes; SweepError if one does not fit ``limit`` / MEMORY_HEADROOM."""
+    """Each program's TrainingState bytes per device; SweepError if one does not fit ``limit`` / MEMORY_HEADROOM."""
     sizes = [state_bytes(t) for t in trainers]
     if limit is not None:
         for i, (t, b) in enumerate(zip(trainers, sizes)):
             if b * MEMORY_HEADROOM > limit:
                 raise SweepError(
-                    f"--sweep: program {i} ({t.num_trainings} trainings) needs {b / 2**30:.2f} GiB of training state "
+                    f"--sweep: program {i} ({t.num_trainings} trainings) needs {b / 2**30:.2f} GiB of training state per device "
                     f"(x{MEMORY_HEADROOM} headroom) but the device has {limit / 2**30:.2f} GiB; sweep fewer values or "
                     f"seeds per program, or a smaller ddpg.buffer_size")
     return sizes
@@ -277,6 +282,7 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
     """``gait-mjx train --sweep ...``: plan and check everything, then train each program in turn."""
     import jax
 
+    from gait_mjx.training.devices import describe, is_primary, mesh_record, sync
     from gait_mjx.training.run import make_trainer
     from gait_mjx.training.run_dir import RunDir, budget_of, run_meta
 
@@ -285,38 +291,47 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
     if args.per_subject:
         raise SweepError("--sweep with --per-subject: not supported (each member is one shared training of all subjects)")
     run_dir = RunDir.for_command(args.run_dir, args.config, prefix="sweep-").path
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+    primary = is_primary()  # a multi-host sweep's files are process 0's (the others may see them appear)
+    if primary and run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise SweepError(f"--run-dir {run_dir} exists and is not an empty folder; choose another (nothing was overwritten)")
     cfg, subjects, ref_path = RunDir(run_dir).config_and_subjects(False, args.config, overrides, args.reference)
     plan = plan_sweep(cfg, list(args.sweep or []), args.seeds)
-    trainers = [make_trainer(p.config, subjects, hparams=p.hparams or None, num_trainings=len(p.members)) for p in plan.programs]
+    devices = getattr(args, "devices", None)
+    trainers = [make_trainer(p.config, subjects, hparams=p.hparams or None, num_trainings=len(p.members), devices=devices)
+                for p in plan.programs]
     sizes = check_fits(trainers, device_memory_bytes())
+    sync("gait-mjx train --sweep: run folder checked")
     n = sum(len(p.members) for p in plan.programs)
     print(f"gait-mjx train --sweep: {len(plan.programs)} program(s), {n} training(s) "
           f"({', '.join(str(len(p.members)) for p in plan.programs)} per program), keys {list(plan.keys) or '(seeds only)'}, "
-          f"seeds {list(plan.seeds)}, backend {jax.default_backend()}, run {run_dir}")
+          f"seeds {list(plan.seeds)}, backend {jax.default_backend()}, "
+          f"{'; '.join(dict.fromkeys(describe(t.mesh) for t in trainers))}, run {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)
     dirs = []
     walls = []
     for prog, trainer, size in zip(plan.programs, trainers, sizes):
         t_prog = time.monotonic()
         d = RunDir(run_dir / f"program_{prog.index}")
-        d.path.mkdir(parents=True, exist_ok=False)
+        d.path.mkdir(parents=True, exist_ok=not primary)
         dirs.append(d.path)
         pcfg = prog.config
-        d.write_inputs(pcfg, subjects, ref_path)
-        (d.path / "members.json").write_text(json.dumps([{"member": m.index, "values": m.values, "seed": m.seed} for m in prog.members], indent=2, default=str))
+        if primary:
+            d.write_inputs(pcfg, subjects, ref_path)
+            (d.path / "members.json").write_text(json.dumps([{"member": m.index, "values": m.values, "seed": m.seed} for m in prog.members], indent=2, default=str))
         print(f"program {prog.index}: {', '.join(prog.overrides) or 'base config'}; {len(prog.members)} vmapped trainings, "
-              f"state {size / 2**20:.0f} MiB")
+              f"state {size / 2**20:.0f} MiB per device, {describe(trainer.mesh)}")
         res = d.train(trainer, pcfg, subjects, budget_of(pcfg, args.minutes), ts=trainer.init(seeds=[m.seed for m in prog.members]),
                       meta=run_meta(pcfg, trainer, subjects, sweep_members=len(prog.members)), progress=not args.no_progress,
                       launched=t_launch if prog.index == 0 else t_prog)
         walls.append(res.wall_s)
         print(f"program {prog.index}: {'finished' if res.finished else 'stopped'}: {res.reason} (epoch {res.epoch}, {res.env_steps} env steps per training)")
+    if not primary:
+        return 0
     rows = member_rows(plan, dirs)
     extra = {"config_name": cfg.name, "device": getattr(jax.devices()[0], "device_kind", "cpu"),
              "programs": [{"index": p.index, "overrides": list(p.overrides), "members": len(p.members), "state_bytes": s,
-                           "wall_s": w, "dir": str(d)} for p, s, w, d in zip(plan.programs, sizes, walls, dirs)],
+                           "wall_s": w, "dir": str(d), **mesh_record(t.mesh)}
+                          for p, s, w, d, t in zip(plan.programs, sizes, walls, dirs, trainers)],
              "base_config": to_dict(cfg)}
     md, js = write_tables(run_dir, plan, rows, extra)
     fig = plot_quality(run_dir, plan, rows)
