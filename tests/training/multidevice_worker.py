@@ -72,14 +72,20 @@ def check_epoch(_dir) -> dict:
     ref, m_ref = epochs(one, one.init(seed=1), 2)
     four = trainer(make_mesh(jax.devices()))
     ts0 = four.init(seed=1)
-    hlo = four._epoch.lower(ts0, four.sys_v, four.hparams).compile().as_text()
+    hlo = re.sub(r"/\*index=\d+\*/", "", four._epoch.lower(ts0, four.sys_v, four.hparams).compile().as_text())
     ts, m = epochs(four, ts0, 2)
     gathered = [tuple(int(d) for d in s.split(",") if d) for s in re.findall(r"= \w+\[([\d,]*)\][^ ]* all-gather\(", hlo)]
+    # the shapes all-reduced (tuples included), each as sorted dims: every parameter's gradient must be one
+    reduced = {tuple(sorted(int(d) for d in dims.split(",") if d))
+               for res in re.findall(r"= (\([^=]*?\)|\w+\[[\d,]*\])\S* all-reduce\(", hlo)
+               for dims in re.findall(r"\w+\[([\d,]*)\]", res)}
+    params = jax.tree.leaves((ts0.actor_params, ts0.critic_params))
+    grads_reduced = all(tuple(sorted(p.shape)) in reduced for p in params)
     return {"devices": len(jax.devices()), "state": differences(ref, ts), "metrics": differences(m_ref, m),
             "updates": int(np.asarray(tree_to_host(ts.updates))),
             "buffer_rows_per_device": shard_rows(ts.buffer.data.obs), "walkers_per_device": shard_rows(ts.env_state.obs),
             "params_replicated": bool(jax.tree.leaves(ts.actor_params)[0].sharding.is_fully_replicated),
-            "all_gather_shapes": gathered, "buffer_size": CFG.buffer_size}
+            "all_gather_shapes": gathered, "buffer_size": CFG.buffer_size, "grads_all_reduced": grads_reduced}
 
 
 def check_batched(_dir) -> dict:

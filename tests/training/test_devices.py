@@ -56,6 +56,7 @@ def test_sharded_epoch_equals_one_device_epoch(tmp_path):
     # the layout: walkers and the replay buffer split 4 ways, parameters replicated
     assert r["walkers_per_device"] == 2 and r["buffer_rows_per_device"] == r["buffer_size"] // 4
     assert r["params_replicated"]
+    assert r["grads_all_reduced"]  # each device's share of the mini-batch: every gradient is all-reduced
     # what crosses devices is a step's transitions and the mini-batch's indices, never the replay buffer
     assert r["all_gather_shapes"] and all(s and s[0] < r["buffer_size"] for s in r["all_gather_shapes"])
 
