@@ -103,7 +103,7 @@ def check_batched(_dir) -> dict:
 
 
 def check_checkpoint(d) -> dict:
-    from gait_mjx.training.checkpoint import Checkpointer
+    from gait_mjx.training.checkpoint import Checkpointer, restore_policy
 
     d = pathlib.Path(d)
     two_mesh = make_mesh(jax.devices()[:2])
@@ -119,6 +119,9 @@ def check_checkpoint(d) -> dict:
     r1, meta = Checkpointer(d / "run").restore(one.abstract_state(), fresh_buffer=one.empty_buffer())
     out["to_one_exact"] = exact(saved2, r1)
     out["to_one_devices"] = len(jax.tree.leaves(r1.buffer.data)[0].sharding.device_set)
+    params, _, _ = restore_policy(d / "run", epoch=1)  # what gait-mjx eval reads: on one device
+    out["policy_exact"] = exact(params, saved2.actor_params)
+    out["policy_devices"] = len(jax.tree.leaves(params)[0].sharding.device_set)
     n2, _ = two.epoch(ts2)
     n1, _ = one.epoch(r1)
     out["next_epoch"] = differences(n2, n1)
@@ -161,6 +164,38 @@ def check_cli(d) -> dict:
     return out
 
 
+WALKER_SMALL = ["--set", "ddpg.num_envs=4", "--set", "ddpg.steps_per_epoch=10", "--set", "ddpg.learning_starts=40",
+                "--set", "ddpg.batch_size=32", "--set", "ddpg.buffer_size=2000", "--set", "run.checkpoint_every_epochs=2",
+                "--set", "ddpg.actor_hidden=32", "--set", "ddpg.critic_hidden=32"]
+
+
+def check_cli_resume(d) -> dict:
+    """The walker through ``gait-mjx train``: 2 devices (with the in-training quality probe), resumed on 1, then on 2."""
+    from gait_mjx.cli import main as cli_main
+    from gait_mjx.training.checkpoint import Checkpointer
+
+    run = pathlib.Path(d) / "run"
+    out = {"rc": [], "num_devices": [], "mesh": []}
+
+    def leg(args):
+        out["rc"].append(cli_main(args))
+        ck = Checkpointer(run)
+        meta = ck.read_meta()
+        ck.close()
+        out["num_devices"].append(meta.get("num_devices"))
+        out["mesh"].append(meta.get("mesh"))
+
+    leg(["train", "--config", "cpu", "--subjects", "2014001", "--run-dir", str(run), "--no-progress", *WALKER_SMALL,
+         "--set", "run.eval_every_epochs=4", "--set", "run.total_env_steps=160", "--devices", "2"])
+    leg(["train", "--run-dir", str(run), "--resume", "--no-progress", "--set", "run.total_env_steps=240", "--devices", "1"])
+    leg(["train", "--run-dir", str(run), "--resume", "--no-progress", "--set", "run.total_env_steps=320", "--devices", "2"])
+    recs = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    out["env_steps"] = [r["env_steps"] for r in recs]
+    out["quality_keys"] = sorted({k for r in recs for k in r if k.startswith("quality/hip")})
+    out["finite_losses"] = all(np.isfinite(r["critic_loss"]) for r in recs if r.get("updates", 0) > 0 and "critic_loss" in r)
+    return out
+
+
 def check_distributed(d) -> dict:
     """One of two processes (2 CPU devices each): a 4-device training over both, checkpointed together."""
     from gait_mjx.training.checkpoint import Checkpointer
@@ -184,7 +219,7 @@ def check_distributed(d) -> dict:
 def main() -> None:
     check, d = sys.argv[1], sys.argv[2]
     res = {"epoch": check_epoch, "batched": check_batched, "checkpoint": check_checkpoint, "cli": check_cli,
-           "distributed": check_distributed}[check](d)
+           "cli_resume": check_cli_resume, "distributed": check_distributed}[check](d)
     print("RESULT " + json.dumps(res))
 
 

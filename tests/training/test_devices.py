@@ -4,7 +4,8 @@ The session itself sees one CPU device (XLA_FLAGS must be set before JAX starts)
 ``multidevice_worker.py`` in a subprocess with ``--xla_force_host_platform_device_count=4`` and asserts on
 the numbers it prints: the sharded epoch against the one-device epoch (same seed, same total walkers), the
 checkpoint round trip 2 devices -> 1 -> 2, trainings spread over a (train, data) mesh, the ``--devices``
-errors; and (slow) a two-process ``jax.distributed`` run whose checkpoint this one-device session resumes.
+errors; and (slow) the walker through ``gait-mjx train`` on 2 devices resumed on 1 and back, and a
+two-process ``jax.distributed`` run whose checkpoint this one-device session resumes.
 """
 
 import json
@@ -64,6 +65,7 @@ def test_sharded_epoch_equals_one_device_epoch(tmp_path):
 def test_checkpoint_round_trip_two_devices_one_two(tmp_path):
     r = worker("checkpoint", tmp_path)
     assert r["to_one_exact"] and r["to_one_devices"] == 1  # saved on 2 devices, restored bit for bit on 1
+    assert r["policy_exact"] and r["policy_devices"] == 1  # the evaluation's read of a 2-device checkpoint
     _close(r["next_epoch"])  # the 1-device continuation = the 2-device one
     assert r["to_two_exact"] and r["to_two_epoch"] == 2 and r["to_two_sharding_as_trainer"]
     assert r["to_two_buffer_rows_per_device"] == 160  # restored into the 2-device layout
@@ -101,6 +103,16 @@ def test_devices_beyond_the_visible_ones_in_this_session(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--devices 2: only 1 cpu device(s) are visible" in err[0]
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_walker_trains_on_two_devices_resumes_on_one_and_back(tmp_path):
+    """gait-mjx train on the walker (MJX): --devices 2 with the quality probe, --resume --devices 1, --devices 2."""
+    r = worker("cli_resume", tmp_path)
+    assert r["rc"] == [0, 0, 0]
+    assert r["num_devices"] == [2, 1, 2] and r["mesh"][0] == {"train": 1, "data": 2}
+    assert r["env_steps"][-1] == 320 and sorted(set(r["env_steps"])) == r["env_steps"]  # one record per epoch
+    assert r["quality_keys"] == ["quality/hip_rmse_rad"] and r["finite_losses"]
 
 
 def _free_port() -> int:
