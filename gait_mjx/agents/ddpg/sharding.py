@@ -22,8 +22,10 @@ all-reduces the gradients, i.e. the gradients are averaged across devices.
 What crosses devices per agent step (visible in the compiled HLO, ``compiled.as_text()``): the new
 transitions of all walkers are all-gathered into the buffer (one step's, ``num_envs x (2 obs + action + 2)``
 floats: the ring buffer's slots are global, so a walker's transition may belong to another device's block),
-the sampled mini-batch is gathered from the blocks (masked gather + reduce-scatter: ``batch x`` that size),
-the normaliser's and the metrics' sums and the gradients are all-reduced. The buffer itself never moves.
+the sampled mini-batch is gathered from the blocks (each device gathers the rows it holds, an all-reduce of
+``batch x`` that size assembles them, each device keeps its share), the normaliser's and the metrics' sums
+and the gradients are all-reduced. The buffer itself never moves (tests/training/test_devices.py reads the
+compiled HLO for both claims).
 """
 
 from __future__ import annotations
