@@ -33,24 +33,16 @@ SETTINGS = (  # (harmonics, gain, iterations, window_s, transient_s)
 
 
 def run_pd(env, c, start, ff, seconds: float, transient_s: float = 2.0) -> dict:
+    """PD + ``ff`` (None: plain PD) on the C twin: RMSE and torque-rate RMS after ``transient_s``."""
     import numpy as np
 
-    from gait_mjx.envs.mujoco_c import CWalker
+    from gait_mjx.envs.feedforward import rollout_pd_ff
 
-    w = CWalker(env, c)
-    w.set_state(start)
-    w.set_feedforward(ff)
-    hk, hr = np.asarray(env.layout.tracked_qpos), np.asarray(env.layout.tracked_ref)
-    taus, errs = [], []
-    for _ in range(int(round(seconds / env.dt))):
-        taus.append(w.control_step(np.zeros(env.action_size)))
-        errs.append(w.data.qpos[hk] - w.reference_q()[hr])
-    k = int(round(transient_s / env.dt))
-    tau, e = np.asarray(taus)[k:], np.asarray(errs)[k:]
-    rm = np.sqrt(np.mean(e**2, axis=0))
-    return {"hip_rmse_rad": float(rm[[0, 2]].mean()), "knee_rmse_rad": float(rm[[1, 3]].mean()),
+    _, tau, (hip, knee), ok = rollout_pd_ff(env, c, start, ff, int(round(seconds / env.dt)),
+                                            int(round(transient_s / env.dt)))
+    return {"hip_rmse_rad": hip, "knee_rmse_rad": knee,
             "torque_rate_rms_nm_per_s": float(np.sqrt(np.mean((np.diff(tau, axis=0) / env.dt) ** 2))),
-            "finite": bool(np.all(np.isfinite(e)))}
+            "stayed_up": ok}
 
 
 def main(argv=None) -> int:

@@ -34,42 +34,48 @@ class FeedforwardResult:
     best_iteration: int
 
 
+def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, steps: int, skip: int):
+    """``steps`` control steps of PD + feedforward ``ff`` (None: plain PD) with a zero residual on the MuJoCo
+    C twin from ``start_state``: the phases and applied torques [T - skip, n_act] after ``skip`` steps, the
+    (hip, knee) RMSE after ``skip`` (inf if the walker fell or went non-finite), and whether it stayed up."""
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    zero = np.zeros(env.action_size)
+    hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
+    w = CWalker(env, combination)
+    w.set_state(start_state)
+    w.set_feedforward(ff)
+    phases, taus, errs = [], [], []
+    for t in range(steps):
+        phase0 = w.phase
+        tau = w.control_step(zero)
+        if t >= skip:
+            phases.append(phase0)
+            taus.append(tau)
+            errs.append(w.data.qpos[hk] - w.reference_q()[hr])
+    e = np.asarray(errs)
+    ok = bool(np.all(np.isfinite(e)) and w.data.qpos[1] > 0.5 * float(env.combination_sys(combination).leg_length_m))
+    rm = np.sqrt(np.mean(e**2, axis=0)) if ok else np.full(4, np.inf)
+    return np.asarray(phases), np.asarray(taus), (float(np.mean(rm[[0, 2]])), float(np.mean(rm[[1, 3]]))), ok
+
+
 def learn_feedforward(env, combination: int, start_state, iterations: int, harmonics: int, gain: float,
                       seconds: float = 5.0, transient_s: float = 2.0) -> FeedforwardResult:
     """ILC on combination ``combination`` of ``env`` (a WalkerEnv) from ``start_state`` (an unbatched env state).
 
     Each iteration runs ``seconds`` of the control law with a zero residual in MuJoCo C and fits the applied
     torque over the samples after ``transient_s``."""
-    from gait_mjx.envs.mujoco_c import CWalker
-
-    n_act = env.action_size
-    ff = np.zeros((n_act, 2 * harmonics + 1))
+    ff = np.zeros((env.action_size, 2 * harmonics + 1))
     best, best_err, history = ff.copy(), np.inf, []
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
-    zero = np.zeros(n_act)
-    hk = env.layout.tracked_qpos
     for it in range(iterations + 1):
-        w = CWalker(env, combination)
-        w.set_state(start_state)
-        w.set_feedforward(ff)
-        phases, taus, errs = [], [], []
-        for t in range(steps):
-            phase0 = w.phase
-            tau = w.control_step(zero)
-            if t >= skip:
-                phases.append(phase0)
-                taus.append(tau)
-                errs.append(w.data.qpos[hk] - w.reference_q()[env.layout.tracked_ref])
-        e = np.asarray(errs)
-        ok = np.all(np.isfinite(e)) and w.data.qpos[1] > 0.5 * float(env.combination_sys(combination).leg_length_m)
-        rm = np.sqrt(np.mean(e**2, axis=0)) if ok else np.full(4, np.inf)
-        err = (float(np.mean(rm[[0, 2]])), float(np.mean(rm[[1, 3]])))
+        phases, taus, err, ok = rollout_pd_ff(env, combination, start_state, ff, steps, skip)
         history.append(err)
         if sum(err) < best_err:
             best, best_err = ff.copy(), sum(err)
         if it < iterations and ok:
-            fit = fit_fourier(np.asarray(phases), np.asarray(taus), harmonics)
+            fit = fit_fourier(phases, taus, harmonics)
             ff = (1.0 - gain) * ff + gain * fit
     best_it = int(np.argmin([sum(h) for h in history]))
     return FeedforwardResult(coeffs=best, rmse_rad=history, best_iteration=best_it)
