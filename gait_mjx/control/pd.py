@@ -58,6 +58,9 @@ class ControlConfig:
     feedforward_gain: float = 0.5  # ILC step towards the applied torque, 0 < gain <= 1
     feedforward_window_s: float = 5.0  # simulated seconds of each ILC iteration's rollout
     feedforward_transient_s: float = 2.0  # of which the first are not fitted nor scored
+    # > 0: every ILC iteration's feedforward is also run this many seconds on the MJX walker itself (one
+    # batched rollout, scored after feedforward_transient_s) and the best there is kept; 0 = the C twin's best
+    feedforward_check_s: float = 0.0
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
@@ -69,6 +72,10 @@ class ControlConfig:
             raise ControlConfigError(
                 f"control.feedforward_window_s = {self.feedforward_window_s!r} and feedforward_transient_s = "
                 f"{self.feedforward_transient_s!r}: expected 0 <= transient < window <= 60 s")
+        if self.feedforward_check_s != 0 and not (self.feedforward_transient_s < self.feedforward_check_s <= 60):
+            raise ControlConfigError(
+                f"control.feedforward_check_s = {self.feedforward_check_s!r}: expected 0 (off) or "
+                f"feedforward_transient_s ({self.feedforward_transient_s!r}) < check <= 60 s")
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

@@ -16,6 +16,13 @@ of ``harmonics`` harmonics per actuated joint, ``[n_act, 2H+1]``, evaluated by
 
 Learnt per subject on the nominal link masses (the robot does not know a mass error), from the env's
 deterministic reset at phase 0; the residual policy is then trained on top of it.
+
+The C twin and the MJX walker are the same model in two engines, but a gait this close to two attractors
+can go different ways in them: for held-out subject 2014031 the C twin's best iteration tracks at
+0.011 rad in C and puts the MJX walker into a forward-leaning, toe-walking gait (0.26 rad) after ~4 s.
+With ``control.feedforward_check_s`` > 0, ``check_on_mjx`` runs every iteration's feedforward on the MJX
+walker itself (one batched rollout of all subjects x iterations) and the best there is kept (iteration 0,
+plain PD, is a candidate, so the kept one is never worse than PD on that rollout either).
 """
 
 from __future__ import annotations
@@ -30,8 +37,10 @@ from gait_mjx.data.fourier import fit_fourier
 @dataclasses.dataclass(frozen=True)
 class FeedforwardResult:
     coeffs: np.ndarray  # [n_act, 2H+1] N*m, the kept iteration's feedforward
-    rmse_rad: list[tuple[float, float]]  # (hip, knee) RMSE of every iteration (0 = plain PD)
+    rmse_rad: list[tuple[float, float]]  # (hip, knee) RMSE of every iteration (0 = plain PD) on the C twin
     best_iteration: int
+    candidates: np.ndarray | None = None  # [iterations + 1, n_act, 2H+1] N*m: every iteration's feedforward
+    check_rmse_rad: list[tuple[float, float]] | None = None  # the same on the MJX walker (check_on_mjx), if run
 
 
 def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, steps: int, skip: int):
@@ -66,16 +75,56 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
     Each iteration runs ``seconds`` of the control law with a zero residual in MuJoCo C and fits the applied
     torque over the samples after ``transient_s``."""
     ff = np.zeros((env.action_size, 2 * harmonics + 1))
-    best, best_err, history = ff.copy(), np.inf, []
+    best, best_err, history, candidates = ff.copy(), np.inf, [], []
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
     for it in range(iterations + 1):
         phases, taus, err, ok = rollout_pd_ff(env, combination, start_state, ff, steps, skip)
         history.append(err)
+        candidates.append(ff.copy())
         if sum(err) < best_err:
             best, best_err = ff.copy(), sum(err)
         if it < iterations and ok:
             fit = fit_fourier(phases, taus, harmonics)
             ff = (1.0 - gain) * ff + gain * fit
     best_it = int(np.argmin([sum(h) for h in history]))
-    return FeedforwardResult(coeffs=best, rmse_rad=history, best_iteration=best_it)
+    return FeedforwardResult(coeffs=best, rmse_rad=history, best_iteration=best_it, candidates=np.stack(candidates))
+
+
+def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float) -> np.ndarray:
+    """PD + feedforward with a zero residual on the MJX walker, one batched rollout over slots.
+
+    ``env``: a WalkerEnv with the feedforward on; slot i runs combination ``combinations[i]`` with the
+    feedforward ``coeffs[i]`` ([N, n_act, 2H+1] N*m) from the unbatched env state ``starts[i]`` for
+    ``seconds``. Returns [N, 2]: the (hip, knee) RMSE (rad) after ``transient_s``, inf for a slot that fell
+    or went non-finite (as ``rollout_pd_ff`` scores the C twin)."""
+    import jax
+    import jax.numpy as jnp
+
+    n = len(combinations)
+    sys_v, axes = env.slot_sys(combinations)
+    sys_v = sys_v.replace(ff_coeffs=jnp.asarray(coeffs, jnp.float32))
+    state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+    steps = int(round(seconds / env.dt))
+    skip = int(round(transient_s / env.dt))
+    hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
+    zero = jnp.zeros((n, env.action_size), jnp.float32)
+
+    def run(sys_v, state):
+        def body(carry, t):
+            st, fell, sq = carry
+            ns = jax.vmap(env.step_with_sys, in_axes=(axes, 0, 0))(sys_v, st, zero)
+            e = ns.pipeline_state.qpos[:, hk] - ns.info["q_ref"][:, hr]
+            fell = fell | (ns.done > 0.5) | ~jnp.all(jnp.isfinite(e), axis=-1)
+            sq = sq + jnp.where((t >= skip) & ~fell[:, None], jnp.square(e), 0.0)
+            return (ns, fell, sq), None
+
+        init = (state, jnp.zeros((n,), bool), jnp.zeros((n, len(hk)), jnp.float32))
+        (_, fell, sq), _ = jax.lax.scan(body, init, jnp.arange(steps))
+        return fell, sq
+
+    fell, sq = jax.device_get(jax.jit(run)(sys_v, state0))
+    rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
+    out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
+    out[np.asarray(fell)] = np.inf
+    return out

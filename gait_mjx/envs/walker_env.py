@@ -273,17 +273,32 @@ class WalkerEnv(Env):
             reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
         twin = WalkerEnv(plain, self.subjects, self.mass_scales)
         reset = jax.jit(twin.reset_with_sys)
+        learnt = {}  # subject index -> (nominal combination, start state, FeedforwardResult)
         for i in todo:
-            subj = self.subjects[i]
             combos = [c for c, (si, _) in enumerate(self.combinations) if si == i]
             nominal = min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
             start = reset(twin.combination_sys(nominal), jax.random.PRNGKey(0))
-            res = learn_feedforward(twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics,
-                                    ctl.feedforward_gain, seconds=ctl.feedforward_window_s,
-                                    transient_s=ctl.feedforward_transient_s)
-            self.feedforward_results[subj.subject_id] = res
+            learnt[i] = (nominal, start, learn_feedforward(
+                twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
+                seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s))
+        if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
+            from gait_mjx.envs.feedforward import check_on_mjx
+
+            slots = [(i, k) for i in todo for k in range(len(learnt[i][2].candidates))]
+            err = check_on_mjx(self, [learnt[i][0] for i, _ in slots], [learnt[i][1] for i, _ in slots],
+                               np.stack([learnt[i][2].candidates[k] for i, k in slots]),
+                               ctl.feedforward_check_s, ctl.feedforward_transient_s)
+            for i in todo:
+                nominal, start, res = learnt[i]
+                mine = [tuple(float(x) for x in err[j]) for j, (si, _) in enumerate(slots) if si == i]
+                k = int(np.argmin([sum(e) for e in mine]))
+                learnt[i] = (nominal, start, dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k,
+                                                                  check_rmse_rad=mine))
+        for i in todo:
+            res = learnt[i][2]
+            self.feedforward_results[self.subjects[i].subject_id] = res
             ff = jnp.asarray(res.coeffs, jnp.float32)
-            for c in combos:
+            for c in [c for c, (si, _) in enumerate(self.combinations) if si == i]:
                 self._sys_list[c] = self._sys_list[c].replace(ff_coeffs=ff)
         self.sys = self._sys_list[0]
 

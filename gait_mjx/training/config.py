@@ -133,7 +133,8 @@ def rehab_env_config() -> WalkerEnvConfig:
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
         control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
                                     residual_scale_nm=5.0, feedforward_iterations=8, feedforward_harmonics=4,
-                                    feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0),
+                                    feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
+                                    feedforward_check_s=20.0),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
                                    p_smooth=20.0, p_residual=5.0),
     )

@@ -16,8 +16,37 @@ from gait_mjx.training.config import rehab_env_config
 
 @pytest.fixture(scope="module")
 def ff_env():
-    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=3", "control.residual_scale_nm=0"])
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=3", "control.residual_scale_nm=0",
+                                               "control.feedforward_check_s=0"])
     return WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(0.95, 1.0))
+
+
+def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
+    # window = check: the C twin and the MJX walker score the same seconds of the same rollout
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=2", "control.feedforward_window_s=4",
+                                               "control.feedforward_transient_s=1", "control.feedforward_check_s=4"])
+    env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
+    res = env.feedforward_results["2014015"]
+    assert res.candidates.shape == (3, 4, 2 * cfg.control.feedforward_harmonics + 1)
+    np.testing.assert_array_equal(res.candidates[0], 0.0)  # iteration 0 is plain PD
+    assert len(res.check_rmse_rad) == 3 and np.all(np.isfinite(res.check_rmse_rad))
+    assert res.best_iteration == int(np.argmin([sum(e) for e in res.check_rmse_rad]))
+    np.testing.assert_array_equal(np.asarray(env.combination_sys(0).ff_coeffs), res.candidates[res.best_iteration].astype(np.float32))
+    # one model in two engines: on this steady gait they agree (measured: within 1 %)
+    np.testing.assert_allclose(np.asarray(res.check_rmse_rad), np.asarray(res.rmse_rad), rtol=0.1)
+    assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.61
+
+
+def test_a_feedforward_that_breaks_the_rollout_scores_inf(ff_env):
+    from gait_mjx.envs.feedforward import check_on_mjx
+
+    start = jax.jit(ff_env.reset_with_sys)(ff_env.combination_sys(1), jax.random.PRNGKey(0))
+    good = np.asarray(ff_env.combination_sys(1).ff_coeffs)
+    bad = good.copy()
+    bad[1, 0] = np.nan  # a non-finite knee torque: the state goes non-finite (a constant 80 N*m does not
+    # throw this supported walker down: measured 0.08 / 0.11 rad, finite)
+    err = check_on_mjx(ff_env, [1, 1], [start, start], np.stack([good, bad]), seconds=3.0, transient_s=0.5)
+    assert np.all(np.isfinite(err[0])) and np.all(np.isinf(err[1]))
 
 
 def test_ilc_feedforward_cuts_the_pd_error_on_a_shipped_subject(ff_env):
@@ -50,7 +79,8 @@ def test_plain_pd_slots_of_a_rollout_have_no_feedforward(ff_env):
 
 @pytest.mark.parametrize("override", ["control.feedforward_gain=0", "control.feedforward_iterations=-1",
                                       "control.feedforward_harmonics=0", "control.feedforward_transient_s=60",
-                                      "control.feedforward_window_s=0"])
+                                      "control.feedforward_window_s=0", "control.feedforward_check_s=2",
+                                      "control.feedforward_check_s=-1", "control.feedforward_check_s=61"])
 def test_bad_feedforward_settings_name_the_key(override):
     with pytest.raises(ControlConfigError, match="feedforward"):
         apply_overrides(rehab_env_config(), [override]).validate()
