@@ -23,7 +23,7 @@ import pathlib
 from typing import Any, Mapping
 
 from gait_mjx.evaluation.metrics import METHOD, TRACKED
-from gait_mjx.io_atomic import json_safe
+from gait_mjx.io_atomic import json_safe, write_text
 
 FORMAT = "gait_mjx.eval/1"
 JOINT_KEYS = ("hip", "knee") + TRACKED
@@ -311,9 +311,9 @@ def write_report(results: Mapping[str, Any], out_dir: pathlib.Path) -> tuple[pat
     out_dir.mkdir(parents=True, exist_ok=True)
     doc = {"format": FORMAT, **json_safe(dict(results))}
     jp = out_dir / "metrics.json"
-    jp.write_text(json.dumps(doc, indent=1, allow_nan=False))
+    write_text(jp, json.dumps(doc, indent=1, allow_nan=False))
     mp = out_dir / "report.md"
-    mp.write_text(markdown(doc, out_dir))
+    write_text(mp, markdown(doc, out_dir))
     return mp, jp
 
 
