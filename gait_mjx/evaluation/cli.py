@@ -39,6 +39,10 @@ def register(subparsers) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace the report in an existing --out DIR")
     p.add_argument("--videos", type=int, default=1, help="number of subjects to render a video of (0 = none; default 1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--perturbed-starts", type=int, default=3, metavar="N",
+                   help="after the main rollouts, roll the training subjects out again at every mass scale under every "
+                   "controller from N perturbed starts (the env config's own reset: random phase, reset noise; seeds "
+                   "1..N) and report the spread over them (0 = off; default 3)")
     p.set_defaults(func=_eval)
 
     s = subparsers.add_parser(
@@ -76,6 +80,8 @@ def check_numbers(args) -> None:
         raise ArgumentError(f"--keep-cycles {args.keep_cycles}: must be >= 1")
     if getattr(args, "videos", 0) < 0:
         raise ArgumentError(f"--videos {args.videos}: must be >= 0")
+    if getattr(args, "perturbed_starts", 0) < 0:
+        raise ArgumentError(f"--perturbed-starts {args.perturbed_starts}: the number of perturbed starts must be >= 0 (0 = off)")
     for flag in ("kp_scales", "kd_scales"):
         for v in getattr(args, flag, None) or ():
             if not (math.isfinite(v) and v >= 0):
@@ -118,7 +124,8 @@ def _eval(args) -> int:
     subjects, trained, src = select_subjects(policy, args.reference, args.subjects, heldout)
     if out.is_dir() and any((out / f).exists() for f in REPORT_FILES):
         print(f"eval: replacing the report in {out}")
-    plan = eval_plan(subjects, trained, mass_scales=args.mass_scales, cycles=cycles, n_steps=args.steps)
+    plan = eval_plan(subjects, trained, mass_scales=args.mass_scales, cycles=cycles, n_steps=args.steps,
+                     perturbed_starts=args.perturbed_starts)
     results = evaluate(policy, plan, trained, out_dir=out, figures=not args.no_figures, video=args.videos,
                        run_dir=args.run_dir, reference_source=src)
     _print_summary(results)

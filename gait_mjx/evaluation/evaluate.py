@@ -25,10 +25,12 @@ from gait_mjx.evaluation.plan import (  # noqa: F401  (EvaluationError, SimplePo
     SimplePolicy,
     default_mass_scales,
     eval_plan,
+    feedforward_of,
+    perturbed_plan,
     plan_env_config,
     run_plan,
 )
-from gait_mjx.evaluation.results import NOMINAL, Record, assemble  # noqa: F401  (Record: part of this API)
+from gait_mjx.evaluation.results import NOMINAL, Record, assemble, perturbed_robustness  # noqa: F401  (Record: part of this API)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -138,7 +140,9 @@ def evaluate(
 ) -> dict[str, Any]:
     """Evaluate ``policy`` and plain PD on the ``plan`` (an ``EvalPlan``; or the subjects, then the plan is
     ``eval_plan(subjects, trained_ids, **plan_options)``: ``mass_scales``, ``cycles``, ``n_steps``,
-    ``deterministic_reset``); write the report when ``out_dir``.
+    ``deterministic_reset``, ``perturbed_starts``); write the report when ``out_dir``. With
+    ``plan.perturbed_starts`` the robustness subjects run again from that many perturbed starts
+    (``perturbed_plan``), after the main rollouts and apart from them: ``results["robustness_perturbed"]``.
 
     ``video``: number of subjects whose policy rollout is rendered (0 = none). Returns the results dict
     (what metrics.json holds)."""
@@ -163,6 +167,11 @@ def evaluate(
     results["protocol"]["deterministic_reset"] = plan.reset == "deterministic"
     results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))}
     results["rig"] = rig_summary(env_cfg)
+    pplan = perturbed_plan(plan)
+    if pplan is not None:
+        results["robustness_perturbed"] = run_perturbed_starts(policy, pplan, feedforward_of(rollouts), log)
+    elif plan.perturbed_starts:
+        log(f"eval: no perturbed starts ({'no subject runs at every mass scale' if len(scales) > 1 else 'only the nominal mass scale'})")
     by_id = {s.subject_id: s for s in subjects}
     if out_dir is not None:
         out_dir = pathlib.Path(out_dir)
@@ -178,6 +187,30 @@ def evaluate(
         log(f"eval: wrote {md} and {js}")
     results["elapsed_s"] = time.time() - t_start
     return results
+
+
+def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Roll out ``plan`` (a ``perturbed_plan``: seeds x the env config's own reset) and summarise it with
+    ``results.perturbed_robustness``; ``feedforward``: the main rollouts' (the same, not learnt again). Adds the
+    reset the starts came from, the rollouts' length and the time it all took."""
+    from gait_mjx.evaluation.metrics import walker_metrics
+
+    t0 = time.time()
+    by_id = {s.subject_id: s for s in plan.subjects}
+    per_start: dict[tuple[str, float, str], dict[int, dict]] = {}
+    rollouts = run_plan(policy, plan, log, prefix="eval, perturbed starts", feedforward=feedforward)
+    for r in rollouts:
+        for i, slot in enumerate(r.slots):
+            subj = by_id[slot["subject_id"]]
+            m = walker_metrics(r.walker(i), r.dt, plan.cycles, subject_speed_mps=subj.speed_mps, subject_stride_s=subj.stride_time_s)
+            per_start.setdefault((slot["subject_id"], slot["mass_scale"], slot["controller"]), {})[slot["seed"]] = m
+    out = perturbed_robustness({k: [v[sd] for sd in plan.seeds] for k, v in per_start.items()}, plan.mass_scales, plan.seeds)
+    rs = plan_env_config(policy.env_config, plan.reset).reset
+    out["reset"] = {"random_phase": bool(rs.random_phase), "noise_q_rad": float(rs.noise_q_rad), "noise_dq_radps": float(rs.noise_dq_radps)}
+    out["duration_s"] = max(r.n_steps * r.dt for r in rollouts)
+    out["elapsed_s"] = time.time() - t0
+    log(f"eval: perturbed starts done in {out['elapsed_s']:.1f} s")
+    return out
 
 
 def _figures(results, records, by_id, out_dir: pathlib.Path, run_dir, log) -> dict[str, Any]:

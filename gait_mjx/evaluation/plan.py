@@ -77,10 +77,14 @@ class EvalPlan:
     # every leaf is per slot (eval's and the in-training probe's layout: plain PD agrees between them to the bit);
     # the two round differently in the last bit, which contacts amplify over a rollout
     share_equal: bool = False
+    # gait-mjx eval: after the main rollouts, the subjects run at every mass scale again from this many perturbed
+    # starts (``perturbed_plan``; 0 = none)
+    perturbed_starts: int = 0
 
     def __post_init__(self):
         if not self.subjects:
             raise EvaluationError("no subjects to evaluate")
+        check_perturbed_starts(self.perturbed_starts)
         if self.reset not in RESETS:
             raise EvaluationError(f"reset {self.reset!r}: expected one of {RESETS}")
         if self.n_steps is not None and int(self.n_steps) < 1:
@@ -91,10 +95,11 @@ class EvalPlan:
 
 
 def eval_plan(subjects: Sequence, trained_ids: Sequence[str] = (), mass_scales: Sequence[float] | None = None,
-              cycles: CycleConfig = CycleConfig(), n_steps: int | None = None, deterministic_reset: bool = True) -> EvalPlan:
+              cycles: CycleConfig = CycleConfig(), n_steps: int | None = None, deterministic_reset: bool = True,
+              perturbed_starts: int = 0) -> EvalPlan:
     """``gait-mjx eval``'s plan: the trained subjects at every mass scale (robustness; the nominal one always
     added, default ``default_mass_scales()``), the others (held out) at the nominal one; policy, plain PD
-    and PD + feedforward."""
+    and PD + feedforward. ``perturbed_starts``: see ``perturbed_plan``."""
     if not subjects:
         raise EvaluationError("no subjects to evaluate")
     scales = check_mass_scales(default_mass_scales() if mass_scales is None else mass_scales)
@@ -103,7 +108,29 @@ def eval_plan(subjects: Sequence, trained_ids: Sequence[str] = (), mass_scales: 
     trained = set(trained_ids)
     held_out = frozenset(s.subject_id for s in subjects if trained and s.subject_id not in trained)
     return EvalPlan(tuple(subjects), scales, held_out, cycles=cycles, n_steps=n_steps,
-                    reset="deterministic" if deterministic_reset else "training")
+                    reset="deterministic" if deterministic_reset else "training", perturbed_starts=perturbed_starts)
+
+
+def check_perturbed_starts(n) -> int:
+    """The number of perturbed starts (``--perturbed-starts``): an integer >= 0."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise EvaluationError(f"--perturbed-starts {n!r}: the number of perturbed starts must be an integer >= 0 (0 = off)")
+    return int(n)
+
+
+def perturbed_plan(plan: EvalPlan) -> EvalPlan | None:
+    """The perturbed starts of ``plan`` (``gait-mjx eval --perturbed-starts N``): its subjects that run at every
+    mass scale (the trained ones, not the held-out ``nominal_only``) at its mass scales under its controllers,
+    from ``plan.perturbed_starts`` starts of the env config's own reset (``reset="training"``: its random phase
+    and reset noise) with seeds 1..N; the rest of the plan as it is (cycles, steps, layout), as ``sweep_plan``
+    with ``seeds`` and a noisy reset. None when there are no perturbed starts, no such subject, or no mass scale
+    but the nominal one (nothing to compare)."""
+    n = check_perturbed_starts(plan.perturbed_starts)
+    subjects = tuple(s for s in plan.subjects if s.subject_id not in plan.nominal_only)
+    if n == 0 or not subjects or len(plan.mass_scales) < 2:
+        return None
+    return dataclasses.replace(plan, subjects=subjects, nominal_only=frozenset(), seeds=tuple(range(1, n + 1)),
+                               reset="training", record_qpos=False, perturbed_starts=0)
 
 
 def sweep_plan(subjects: Sequence, controllers: Sequence[str] = ("policy", "pd"), mass_scales: Sequence[float] = (NOMINAL,),
@@ -166,16 +193,18 @@ def check_compatible(env, policy) -> None:
         )
 
 
-def run_plan(policy, plan: EvalPlan, log: Callable[[str], None] = print, prefix: str = "eval") -> list[Rollout]:
+def run_plan(policy, plan: EvalPlan, log: Callable[[str], None] = print, prefix: str = "eval",
+             feedforward: dict | None = None) -> list[Rollout]:
     """The plan's rollouts of ``policy``: one ``Rollout`` (slots with subject, mass scale, controller, gain set
-    and seed) per harmonic count of the subjects."""
+    and seed) per harmonic count of the subjects. ``feedforward``: {subject_id: coefficients} already learnt
+    for this env config (``feedforward_of`` earlier rollouts; the env learns the others)."""
     from gait_mjx.envs.walker_env import WalkerEnv
 
     env_cfg = plan_env_config(policy.env_config, plan.reset)
     act_factory = None if policy.act is None else policy_act_factory(policy)
     out = []
     for group in groups_by_harmonics(plan.subjects):
-        env = WalkerEnv(env_cfg, group, plan.mass_scales)
+        env = WalkerEnv(env_cfg, group, plan.mass_scales, feedforward=feedforward)
         check_compatible(env, policy)
         combos = [c for c, (si, k) in enumerate(env.combinations) if k == NOMINAL or group[si].subject_id not in plan.nominal_only]
         steps = int(plan.n_steps) if plan.n_steps else rollout_steps([s.stride_time_s for s in group], env.dt, plan.cycles)
@@ -193,3 +222,13 @@ def run_plan(policy, plan: EvalPlan, log: Callable[[str], None] = print, prefix:
                                 act_factory=act_factory, combinations=combos, share_equal=plan.share_equal))
         log(f"{prefix}: rollouts done in {time.time() - t0:.1f} s")
     return out
+
+
+def feedforward_of(rollouts: Sequence[Rollout]) -> dict | None:
+    """{subject_id: feedforward coefficients} of the envs of ``rollouts`` (None where they have none): the
+    same feedforward for later rollouts of those subjects, without learning it again."""
+    ff: dict = {}
+    for r in rollouts:
+        if getattr(r.env, "uses_feedforward", False):
+            ff.update(r.env.feedforward_coeffs)
+    return ff or None

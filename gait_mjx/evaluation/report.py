@@ -136,6 +136,14 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     for j in ("hip", "knee"):
         lim = METHOD["mass_robustness_max_increase_pct"][j]
         L.append(f"| {j} RMSE change under ±5 % link mass (worst subject) | < +{lim:g} % | {fmt_pct((worst.get('policy') or {}).get(j))} | {fmt_pct((worst.get('pd') or {}).get(j))} |")
+    rp = results.get("robustness_perturbed") or {}
+    if rp.get("subjects"):
+        lim = METHOD["mass_robustness_max_increase_pct"]
+        pw = rp.get("worst_change_pct_within_5pct") or {}
+        L.append(f"| RMSE change under ±5 % link mass over {rp.get('starts')} perturbed starts (worst subject), hip / knee | "
+                 f"< +{lim['hip']:g} % / < +{lim['knee']:g} % | "
+                 + " | ".join(f"{fmt_pct((pw.get(c) or {}).get('hip'))} / {fmt_pct((pw.get(c) or {}).get('knee'))}" for c in ("policy", "pd"))
+                 + " |")
     if ov.get("pd_ff"):
         pf = ov["pd_ff"]
         L.append(f"| stronger baseline, PD + feedforward (ILC, no residual): hip / knee RMSE (rad) | - | "
@@ -272,6 +280,8 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.append(f"The method reports less than +{METHOD['mass_robustness_max_increase_pct']['hip']:g} % (hip) and "
                  f"+{METHOD['mass_robustness_max_increase_pct']['knee']:g} % (knee) at ±5 % link mass.")
         L.append("")
+    if rp.get("subjects"):
+        L.extend(perturbed_section(rp))
     # ---- figures
     figs = results.get("figures") or {}
     if figs:
@@ -303,6 +313,66 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.append(f"- `{k}`: {v}")
     L.append("")
     return "\n".join(L)
+
+
+def perturbed_reset_text(reset: Mapping[str, Any]) -> str:
+    """How the perturbed starts were perturbed, from ``robustness_perturbed.reset``."""
+    noise = [f"±{reset[k]:g} {u} on the joint {what}" for k, u, what in
+             (("noise_q_rad", "rad", "angles"), ("noise_dq_radps", "rad/s", "rates")) if reset.get(k)]
+    if not reset.get("random_phase") and not noise:
+        return "phase 0 without noise: the env config's reset is deterministic, so every start is the same"
+    phase = "a random gait phase" if reset.get("random_phase") else "phase 0 (right foot strike)"
+    return phase + (f", uniform noise of up to {' and '.join(noise)}" if noise else ", no noise")
+
+
+def perturbed_section(rp: Mapping[str, Any]) -> list[str]:
+    """The report's "Robustness over perturbed starts" section from ``robustness_perturbed``."""
+    n = rp.get("starts")
+    seeds = rp.get("seeds") or []
+    frac = rp.get("sensitive_sd_frac", 0.1)
+    scales = [float(s) for s in rp.get("mass_scales") or [] if float(s) != 1.0]
+    L = ["## Robustness over perturbed starts (change of the mean over starts against scale 1.0)", ""]
+    L.append(
+        f"The training subjects at every link-mass scale under every controller, rolled out again from {n} perturbed "
+        f"starts: the env config's own reset with seeds {', '.join(str(x) for x in seeds)} "
+        f"({perturbed_reset_text(rp.get('reset') or {})}), {fmt_num(rp.get('duration_s'), 1)} s each; the tables above "
+        "use one start (phase 0, no noise). Per start the mean per-cycle RMSE over its kept cycles, then mean and sd "
+        "(sample sd) over the starts with stable cycles; the change is that of the mean against the mean at ×1.0.")
+    L.append("")
+    L.append("| subject | controller | joint | ×1 (mean over starts) | " + " | ".join(f"×{s:g}" for s in scales) + " |")
+    L.append("|---|---|---|---|" + "---|" * len(scales))
+
+    def flags(e):
+        f = [f"{what} {e[k]}/{e.get('starts')}" for k, what in (("falls", "fell"), ("no_cycles", "no stable cycles")) if e.get(k)]
+        return f" ({', '.join(f)})" if f else ""
+
+    for sid, by_ctrl in (rp.get("subjects") or {}).items():
+        for ctrl, by_scale in by_ctrl.items():
+            for j in ("hip", "knee"):
+                nom = by_scale.get("1.0") or {}
+                cells = [f"{fmt_num((nom.get('rmse_mean_rad') or {}).get(j), 4)} rad (sd {fmt_num((nom.get('rmse_sd_rad') or {}).get(j), 4)} rad)"
+                         + flags(nom) if nom else "–"]
+                for s in scales:
+                    e = by_scale.get(str(s)) or {}
+                    cells.append(f"{fmt_pct((e.get('change_pct') or {}).get(j))} (sd {fmt_num((e.get('rmse_sd_rad') or {}).get(j), 4)} rad)"
+                                 + flags(e) if e else "–")
+                L.append(f"| {sid} | {ctrl} | {j} | " + " | ".join(cells) + " |")
+    L.append("")
+    sens = rp.get("sensitive") or []
+    if sens:
+        items = []
+        for x in sens:
+            e = ((rp["subjects"].get(x["subject"]) or {}).get(x["controller"]) or {}).get(str(float(x["mass_scale"]))) or {}
+            js = ", ".join(f"{j} {fmt_num((e.get('rmse_mean_rad') or {}).get(j), 4)} ± {fmt_num((e.get('rmse_sd_rad') or {}).get(j), 4)} rad"
+                           for j in x["joints"])
+            items.append(f"{x['subject']} / {x['controller']} / ×{float(x['mass_scale']):g} ({js})")
+        L.append(f"> sensitive: its gait depends on the start (sd over the starts above {100 * frac:g} % of the mean): "
+                 + "; ".join(items))
+    else:
+        L.append(f"No subject x mass x controller is sensitive to the start: every sd over the starts is within "
+                 f"{100 * frac:g} % of its mean.")
+    L.append("")
+    return L
 
 
 def write_report(results: Mapping[str, Any], out_dir: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:

@@ -216,7 +216,7 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
                 }
                 e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
                 row[str(float(k))] = e
-                if abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL:
+                if _within_5pct(k):
                     for j in ("hip", "knee"):
                         c = e["change_pct"][j]
                         if c is not None:
@@ -227,6 +227,79 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
     out["policy_within_method_bounds"] = {
         j: (None if worst["policy"].get(j) is None else bool(worst["policy"][j] < lim[j])) for j in ("hip", "knee")
     }
+    return out
+
+
+def _within_5pct(k: float) -> bool:
+    """A mass scale of the method's ±5 % robustness claim (the nominal one excluded)."""
+    return abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL
+
+
+SENSITIVE_SD_FRAC = 0.10  # sd over perturbed starts above this fraction of the mean: the gait depends on the start
+
+
+def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict | None]], scales: Sequence[float],
+                         seeds: Sequence[int], sensitive_sd_frac: float = SENSITIVE_SD_FRAC) -> dict[str, Any]:
+    """Robustness to link mass over perturbed starts, from per-start walker metrics (pure).
+
+    ``per_start[(subject_id, mass_scale, controller)]``: the ``metrics.walker_metrics`` of each start, in the
+    order of ``seeds``. Per (subject, controller, scale) and joint (hip, knee): the per-start mean per-cycle RMSE
+    (None: no stable cycle), its mean and sample sd (ddof 1; 0 for one value) over the starts with stable
+    cycles, the starts that fell and those without stable cycles, the change in % of the mean against the
+    mean at scale 1.0 (the change of the means, not the mean of per-start changes), and whether the sd exceeds
+    ``sensitive_sd_frac`` of the mean (the gait depends on the start). ``worst_change_pct_within_5pct``: the
+    largest change at the ±5 % scales over the subjects, per controller."""
+    joints = ("hip", "knee")
+    keys = list(per_start)
+    ctrls = [c for c in ("policy", "pd", "pd_ff") if any(k[2] == c for k in keys)]
+    sids = list(dict.fromkeys(k[0] for k in keys))
+    out: dict[str, Any] = {"starts": len(seeds), "seeds": [int(x) for x in seeds], "mass_scales": [float(k) for k in scales],
+                           "sensitive_sd_frac": sensitive_sd_frac, "subjects": {}}
+    worst: dict[str, dict[str, float | None]] = {c: {} for c in ctrls}
+    sensitive: list[dict[str, Any]] = []
+
+    def summary(ms: Sequence[dict | None]) -> dict[str, Any]:
+        ms = [m or {} for m in ms]
+        e: dict[str, Any] = {"starts": len(ms), "rmse_per_start_rad": {}, "rmse_mean_rad": {}, "rmse_sd_rad": {}}
+        for j in joints:
+            vals = [_rmse_pair(m, j) for m in ms]
+            e["rmse_per_start_rad"][j] = vals
+            ok = np.asarray([v for v in vals if v is not None], np.float64)
+            mean, sd = M.mean_sd(ok) if ok.size else (None, None)
+            if ok.size and np.all(ok == ok[0]):  # identical starts: exactly their value and sd 0 (not rounding's 1e-18)
+                mean, sd = ok[0], 0.0
+            e["rmse_mean_rad"][j] = None if mean is None else float(mean)
+            e["rmse_sd_rad"][j] = None if sd is None else float(sd)
+        e["falls"] = sum(1 for m in ms if m.get("fell"))
+        e["no_cycles"] = sum(1 for m in ms if not (m.get("cycles") or {}).get("kept"))
+        e["sensitive"] = {j: bool(e["rmse_mean_rad"][j] is not None and e["rmse_mean_rad"][j] > 0
+                                  and e["rmse_sd_rad"][j] > sensitive_sd_frac * e["rmse_mean_rad"][j]) for j in joints}
+        return e
+
+    for sid in sids:
+        by_ctrl: dict[str, Any] = {}
+        for ctrl in ctrls:
+            row = {str(float(k)): summary(per_start[(sid, k, ctrl)]) for k in scales if (sid, k, ctrl) in per_start}
+            if not row:
+                continue
+            nominal = row.get(str(float(NOMINAL))) or {}
+            for k in scales:
+                e = row.get(str(float(k)))
+                if e is None:
+                    continue
+                e["change_pct"] = {j: M.change_pct(e["rmse_mean_rad"][j], (nominal.get("rmse_mean_rad") or {}).get(j)) for j in joints}
+                if _within_5pct(k):
+                    for j in joints:
+                        c = e["change_pct"][j]
+                        if c is not None:
+                            worst[ctrl][j] = c if worst[ctrl].get(j) is None else max(worst[ctrl][j], c)
+                flagged = [j for j in joints if e["sensitive"][j]]
+                if flagged:
+                    sensitive.append({"subject": sid, "mass_scale": float(k), "controller": ctrl, "joints": flagged})
+            by_ctrl[ctrl] = row
+        out["subjects"][sid] = by_ctrl
+    out["worst_change_pct_within_5pct"] = worst
+    out["sensitive"] = sensitive
     return out
 
 
