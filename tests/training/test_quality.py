@@ -160,3 +160,21 @@ def test_per_subject_probe_evaluates_each_training_on_its_own_subject(setup):
     np.testing.assert_allclose(q.record["quality/hip_rmse_rad"],
                                np.mean([q.record["quality/synA/hip_rmse_rad"], q.record["quality/synB/hip_rmse_rad"]]))
     assert not q.per_training
+
+
+def test_the_probe_of_a_feedforward_training_reuses_the_trainers_feedforward():
+    # the named configs learn a feedforward: the probe takes the trainer's env's, not a second ILC
+    # (this path raised AttributeError on every gpu-config run: DDPGTrainer had no .env)
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.training.quality import make_quality_probe
+    from gait_mjx.training.run import make_trainer
+
+    cfg = apply_overrides(default_train_config(), [
+        "env.control.feedforward_iterations=1", "env.control.feedforward_window_s=2", "env.control.feedforward_transient_s=1",
+        "env.control.feedforward_check_s=0", "ddpg.num_envs=2", "run.eval_every_epochs=1"])
+    subjects = load_references(default_reference_path(), ["2014015"])
+    trainer = make_trainer(cfg, subjects)
+    assert isinstance(trainer.env, WalkerEnv) and trainer.env.feedforward_results  # learnt once, by the trainer's env
+    probe = make_quality_probe(cfg, subjects, trainer)
+    assert probe.env.feedforward_results == {}  # nothing learnt again
+    np.testing.assert_array_equal(probe.env.feedforward_coeffs["2014015"], trainer.env.feedforward_coeffs["2014015"])

@@ -233,6 +233,7 @@ class DDPGTrainer:
         if not self.batched:  # one training: scalars
             self.hparams = {k: v[0] for k, v in self.hparams.items()}
         self.cfg = cfg
+        self.env = env  # the unbatched env every training steps (its walkers' systems swapped in per training)
         self.num_trainings = len(fns)
         self.track_fn = track_fn  # batched env State -> [num_envs] tracking error per step (shown, not learned)
         benvs = [BatchedEnv(env, cfg.num_envs, episode_length, action_repeat, f) for f in fns]
