@@ -76,6 +76,8 @@ foot lifters (``lifter.*``: a one-sided dorsiflexion torque on each ankle).
 Feedforward (``control.feedforward_iterations`` > 0): a torque of the gait phase per subject,
 ``WalkerSys.ff_coeffs`` (Fourier, N*m), learnt when the env is built by iterative learning control on the
 MuJoCo C twin (``gait_mjx.envs.feedforward``) and added to PD: torque = clip(PD + ff(phase) + residual).
+With ``control.feedforward_check_s`` > 0 the kept ILC iteration is the one that tracks best on this MJX
+walker itself (``check_on_mjx``, one batched rollout), not on the C twin.
 """
 
 from __future__ import annotations
