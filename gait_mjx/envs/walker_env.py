@@ -83,6 +83,7 @@ walker itself (``check_on_mjx``, one batched rollout), not on the C twin.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Callable, Mapping, Sequence
 
 import jax
@@ -233,6 +234,7 @@ class WalkerEnv(Env):
         ]
         self.sys = self._sys_list[0]
         self.feedforward_results: dict = {}
+        self.feedforward_timing_s: dict[str, float] = {}  # wall time of the ILC ("ilc_s") and MJX check ("check_s")
         if self.uses_feedforward:
             self._learn_feedforward(dict(feedforward or {}))
 
@@ -275,6 +277,7 @@ class WalkerEnv(Env):
             reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
         twin = WalkerEnv(plain, self.subjects, self.mass_scales)
         reset = jax.jit(twin.reset_with_sys)
+        t0 = time.monotonic()
         learnt = {}  # subject index -> (nominal combination, start state, FeedforwardResult)
         for i in todo:
             combos = [c for c, (si, _) in enumerate(self.combinations) if si == i]
@@ -283,8 +286,11 @@ class WalkerEnv(Env):
             learnt[i] = (nominal, start, learn_feedforward(
                 twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
                 seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s))
+        self.feedforward_timing_s["ilc_s"] = time.monotonic() - t0
         if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
             from gait_mjx.envs.feedforward import check_on_mjx
+
+            t0 = time.monotonic()
 
             slots = [(i, k) for i in todo for k in range(len(learnt[i][2].candidates))]
             err = check_on_mjx(self, [learnt[i][0] for i, _ in slots], [learnt[i][1] for i, _ in slots],
@@ -296,6 +302,7 @@ class WalkerEnv(Env):
                 k = int(np.argmin([sum(e) for e in mine]))
                 learnt[i] = (nominal, start, dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k,
                                                                   check_rmse_rad=mine))
+            self.feedforward_timing_s["check_s"] = time.monotonic() - t0  # its compile included
         for i in todo:
             res = learnt[i][2]
             self.feedforward_results[self.subjects[i].subject_id] = res

@@ -189,6 +189,10 @@ class RunDir:
                 ts = trainer.init() if ts is None else ts
                 start_epoch, wall0 = 0, 0.0
             if built is not None:
+                ff = getattr(getattr(trainer, "env", None), "feedforward_timing_s", None) or {}
+                if ff:  # where the setup went: the feedforward's learning is most of it on a GPU host
+                    log("feedforward: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in ff.items())
+                        + " (ILC on the C twin; check on the MJX walker, its compile included)")
                 log(f"compiling the training epoch (first epoch; setup {time.monotonic() - built:.1f} s so far) ...")
             probe = make_quality_probe(cfg, subjects, trainer) if cfg.run.eval_every_epochs > 0 else None
             if is_primary():
