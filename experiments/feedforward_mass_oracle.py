@@ -42,7 +42,7 @@ def main(argv=None) -> int:
 
     from gait_mjx.config import apply_overrides
     from gait_mjx.data.reference import default_reference_path, load_references
-    from gait_mjx.envs.feedforward import check_on_mjx, learn_feedforward
+    from gait_mjx.envs.feedforward import check_on_mjx, keep_best_on_mjx, learn_feedforward
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.evaluation.rollouts import eval_env_config
     from gait_mjx.training.config import rehab_env_config
@@ -56,19 +56,13 @@ def main(argv=None) -> int:
     reset = jax.jit(twin.reset_with_sys)
     starts = [reset(twin.combination_sys(c), jax.random.PRNGKey(0)) for c in range(env.n_combinations)]
     # the oracle: ILC on every mass-scaled walker, its candidates scored on that walker in MJX
-    slots, cands, owner = [], [], []
-    for c, (i, k) in enumerate(env.combinations):
-        res = learn_feedforward(twin, c, starts[c], ctl.feedforward_iterations, ctl.feedforward_harmonics,
-                                ctl.feedforward_gain, seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s)
-        for cf in res.candidates:
-            slots.append(c), cands.append(cf), owner.append(c)
-    err = check_on_mjx(env, slots, [starts[c] for c in slots], np.stack(cands), ctl.feedforward_check_s or ctl.feedforward_window_s,
-                       ctl.feedforward_transient_s)
-    own, own_err = {}, {}
-    for c in range(env.n_combinations):
-        mine = [j for j, o in enumerate(owner) if o == c]
-        best = min(mine, key=lambda j: float(np.sum(err[j])))
-        own[c], own_err[c] = cands[best], err[best]
+    learnt = [(c, starts[c], learn_feedforward(twin, c, starts[c], ctl.feedforward_iterations, ctl.feedforward_harmonics,
+                                              ctl.feedforward_gain, seconds=ctl.feedforward_window_s,
+                                              transient_s=ctl.feedforward_transient_s))
+              for c in range(env.n_combinations)]
+    kept = keep_best_on_mjx(env, learnt, ctl.feedforward_check_s or ctl.feedforward_window_s, ctl.feedforward_transient_s)
+    own = {c: res.coeffs for c, res in enumerate(kept)}
+    own_err = {c: res.check_rmse_rad[res.best_iteration] for c, res in enumerate(kept)}
     # both controllers scored over args.seconds
     n = env.n_combinations
     nominal = [env.feedforward_coeffs[subjects[i].subject_id] for i, _ in env.combinations]

@@ -128,3 +128,18 @@ def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, 
     out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
     out[np.asarray(fell)] = np.inf
     return out
+
+
+def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float) -> list[FeedforwardResult]:
+    """``learnt``: ``(combination, start_state, FeedforwardResult)`` per walker. Every candidate of every result
+    runs in one ``check_on_mjx`` rollout on its walker from its start; each result comes back keeping the
+    candidate with the lowest hip + knee RMSE there (the first of equals), with ``check_rmse_rad`` filled in."""
+    slots = [(w, k) for w, (_, _, res) in enumerate(learnt) for k in range(len(res.candidates))]
+    err = check_on_mjx(env, [learnt[w][0] for w, _ in slots], [learnt[w][1] for w, _ in slots],
+                       np.stack([learnt[w][2].candidates[k] for w, k in slots]), seconds, transient_s)
+    out = []
+    for w, (_, _, res) in enumerate(learnt):
+        mine = [tuple(float(x) for x in err[j]) for j, (sw, _) in enumerate(slots) if sw == w]
+        k = int(np.argmin([sum(e) for e in mine]))
+        out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine))
+    return out

@@ -288,20 +288,11 @@ class WalkerEnv(Env):
                 seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s))
         self.feedforward_timing_s["ilc_s"] = time.monotonic() - t0
         if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
-            from gait_mjx.envs.feedforward import check_on_mjx
+            from gait_mjx.envs.feedforward import keep_best_on_mjx
 
             t0 = time.monotonic()
-
-            slots = [(i, k) for i in todo for k in range(len(learnt[i][2].candidates))]
-            err = check_on_mjx(self, [learnt[i][0] for i, _ in slots], [learnt[i][1] for i, _ in slots],
-                               np.stack([learnt[i][2].candidates[k] for i, k in slots]),
-                               ctl.feedforward_check_s, ctl.feedforward_transient_s)
-            for i in todo:
-                nominal, start, res = learnt[i]
-                mine = [tuple(float(x) for x in err[j]) for j, (si, _) in enumerate(slots) if si == i]
-                k = int(np.argmin([sum(e) for e in mine]))
-                learnt[i] = (nominal, start, dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k,
-                                                                  check_rmse_rad=mine))
+            kept = keep_best_on_mjx(self, [learnt[i] for i in todo], ctl.feedforward_check_s, ctl.feedforward_transient_s)
+            learnt = {i: (learnt[i][0], learnt[i][1], res) for i, res in zip(todo, kept)}
             self.feedforward_timing_s["check_s"] = time.monotonic() - t0  # its compile included
         for i in todo:
             res = learnt[i][2]

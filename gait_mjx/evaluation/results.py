@@ -216,11 +216,7 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
                 }
                 e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
                 row[str(float(k))] = e
-                if _within_5pct(k):
-                    for j in ("hip", "knee"):
-                        c = e["change_pct"][j]
-                        if c is not None:
-                            worst[ctrl][j] = c if worst[ctrl].get(j) is None else max(worst[ctrl][j], c)
+                _track_worst(worst[ctrl], k, e["change_pct"])
             out["subjects"][sid][ctrl] = row
     out["worst_change_pct_within_5pct"] = worst
     lim = M.METHOD["mass_robustness_max_increase_pct"]
@@ -230,9 +226,14 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
     return out
 
 
-def _within_5pct(k: float) -> bool:
-    """A mass scale of the method's ±5 % robustness claim (the nominal one excluded)."""
-    return abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL
+def _track_worst(worst: dict[str, float | None], k: float, change_pct: dict[str, float | None]) -> None:
+    """Raise ``worst[joint]`` to ``change_pct[joint]`` where mass scale ``k`` is one of the method's ±5 % claim
+    (the nominal one excluded) and the change is known."""
+    if not (abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL):
+        return
+    for j, c in change_pct.items():
+        if c is not None:
+            worst[j] = c if worst.get(j) is None else max(worst[j], c)
 
 
 SENSITIVE_SD_FRAC = 0.10  # sd over perturbed starts above this fraction of the mean: the gait depends on the start
@@ -288,11 +289,7 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
                 if e is None:
                     continue
                 e["change_pct"] = {j: M.change_pct(e["rmse_mean_rad"][j], (nominal.get("rmse_mean_rad") or {}).get(j)) for j in joints}
-                if _within_5pct(k):
-                    for j in joints:
-                        c = e["change_pct"][j]
-                        if c is not None:
-                            worst[ctrl][j] = c if worst[ctrl].get(j) is None else max(worst[ctrl][j], c)
+                _track_worst(worst[ctrl], k, e["change_pct"])
                 flagged = [j for j in joints if e["sensitive"][j]]
                 if flagged:
                     sensitive.append({"subject": sid, "mass_scale": float(k), "controller": ctrl, "joints": flagged})
