@@ -234,7 +234,7 @@ class WalkerEnv(Env):
         ]
         self.sys = self._sys_list[0]
         self.feedforward_results: dict = {}
-        self.feedforward_timing_s: dict[str, float] = {}  # wall time of the ILC ("ilc_s") and MJX check ("check_s")
+        self.feedforward_timing_s: dict[str, float] = {}  # wall time of the start states ("start_s"), the ILC ("ilc_s") and the MJX check ("check_s")
         if self.uses_feedforward:
             self._learn_feedforward(dict(feedforward or {}))
 
@@ -278,11 +278,17 @@ class WalkerEnv(Env):
         twin = WalkerEnv(plain, self.subjects, self.mass_scales)
         reset = jax.jit(twin.reset_with_sys)
         t0 = time.monotonic()
-        learnt = {}  # subject index -> (nominal combination, start state, FeedforwardResult)
+        starts = {}  # subject index -> (nominal combination, its deterministic phase-0 start state)
         for i in todo:
             combos = [c for c, (si, _) in enumerate(self.combinations) if si == i]
             nominal = min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
-            start = reset(twin.combination_sys(nominal), jax.random.PRNGKey(0))
+            starts[i] = (nominal, reset(twin.combination_sys(nominal), jax.random.PRNGKey(0)))
+        jax.block_until_ready([st for _, st in starts.values()])
+        self.feedforward_timing_s["start_s"] = time.monotonic() - t0  # the reset's compile, mostly
+        t0 = time.monotonic()
+        learnt = {}  # subject index -> (nominal combination, start state, FeedforwardResult)
+        for i in todo:
+            nominal, start = starts[i]
             learnt[i] = (nominal, start, learn_feedforward(
                 twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
                 seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s))

@@ -35,7 +35,7 @@ def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
     # one model in two engines: on this steady gait they agree (measured: within 1 %)
     np.testing.assert_allclose(np.asarray(res.check_rmse_rad), np.asarray(res.rmse_rad), rtol=0.1)
     assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.61
-    assert set(env.feedforward_timing_s) == {"ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
+    assert set(env.feedforward_timing_s) == {"start_s", "ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
 
 
 def test_a_feedforward_that_breaks_the_rollout_scores_inf(ff_env):

@@ -29,6 +29,7 @@ truncation), without brax's AutoResetWrapper (which would hand the reset observa
 from __future__ import annotations
 
 import contextlib
+import time
 from typing import Any, Callable, Sequence
 
 import jax
@@ -286,6 +287,7 @@ class DDPGTrainer:
         if self.batched:  # on a mesh the training axis is split over its "train" axis
             vmap = jax.vmap if self.mesh is None else (lambda f: jax.vmap(f, spmd_axis_name=sharding.TRAIN))
             init_fn, epoch_fn = vmap(init_fn), vmap(epoch_fn)
+        self._epoch_compiled = None  # compile_epoch's executable of self._epoch, once built
         if self.mesh is None:
             self.hparams = jax.device_put(self.hparams, self.device)
             self._init = jax.jit(init_fn)
@@ -327,8 +329,20 @@ class DDPGTrainer:
             return jax.device_put(zeros(abstract), self.device)
         return jax.jit(lambda: zeros(abstract), out_shardings=self.state_sharding.buffer)()
 
+    def compile_epoch(self) -> float:
+        """Compile the training epoch ahead of time (from the state's shapes, before ``init``; safe in a
+        thread beside other work: XLA compiles without the GIL); ``epoch`` then runs that executable.
+        Returns the seconds it took."""
+        t = time.monotonic()
+        abstract = self.abstract_state()
+        if self.mesh is not None:
+            abstract = jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, self.state_sharding)
+        self._epoch_compiled = self._epoch.lower(abstract, self.sys_v, self.hparams).compile()
+        return time.monotonic() - t
+
     def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
-        return self._epoch(self.place(ts), self.sys_v, self.hparams)
+        run = self._epoch_compiled if self._epoch_compiled is not None else self._epoch
+        return run(self.place(ts), self.sys_v, self.hparams)
 
     def abstract_state(self) -> TrainingState:
         """Shapes and dtypes of the TrainingState (for restoring a checkpoint without building one)."""

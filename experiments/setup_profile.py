@@ -1,0 +1,76 @@
+"""Where the setup of `gait-mjx train` goes, piece by piece, on this machine (no compile cache).
+
+    python experiments/setup_profile.py [--config gpu] [--cpu-feedforward] [--out PATH]
+
+Times: the env build (start states = the reset's compile, the ILC
+on the MuJoCo C twin, the MJX check of every ILC iteration), the trainer build, the
+training epoch's compile (ahead of time, ``jit.lower().compile()``) and its first run, the quality probe's
+env build, and its first evaluation (compile + rollout). ``--cpu-feedforward`` also builds the env once more
+with JAX's CPU device as the default (the start states and the check on the host's CPU), to compare.
+Writes experiments/results/setup_profile_<device>.json (or ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from experiments._common import config_and_subjects, device_kind, write_results  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="gpu")
+    ap.add_argument("--set", action="append", default=[], help="KEY=VALUE config override")
+    ap.add_argument("--cpu-feedforward", action="store_true")
+    ap.add_argument("--out")
+    args = ap.parse_args()
+    t_import = time.monotonic()
+    import jax
+
+    from gait_mjx.training.quality import make_quality_probe
+    from gait_mjx.training.run import make_env, make_trainer
+
+    name, cfg, subjects = config_and_subjects(args.config, args.set)
+    doc: dict = {"config": name, "overrides": args.set, "device": device_kind(), "cpu_count": os.cpu_count(),
+                 "import_s": round(time.monotonic() - t_import, 2)}
+
+    def timed(key, fn):
+        t = time.monotonic()
+        out = fn()
+        jax.block_until_ready(out) if out is not None and not hasattr(out, "evaluate") else None
+        doc[key] = round(time.monotonic() - t, 2)
+        print(f"{key}: {doc[key]} s", flush=True)
+        return out
+
+    if args.cpu_feedforward:
+        with jax.default_device(jax.devices("cpu")[0]):
+            env_cpu = timed("env_build_cpu_device_s", lambda: make_env(cfg, subjects))
+        doc["feedforward_cpu_device_s"] = {k: round(v, 2) for k, v in env_cpu.feedforward_timing_s.items()}
+        del env_cpu
+    env = timed("env_build_s", lambda: make_env(cfg, subjects))
+    doc["feedforward_s"] = {k: round(v, 2) for k, v in env.feedforward_timing_s.items()}
+    trainer = timed("trainer_build_s", lambda: make_trainer(cfg, subjects, env=env))
+    doc["epoch_compile_s"] = round(trainer.compile_epoch(), 2)  # ahead of time, from the state's shapes
+    print(f"epoch_compile_s: {doc['epoch_compile_s']} s", flush=True)
+    ts = timed("init_s", lambda: trainer.init())
+    ts, _ = timed("first_epoch_s", lambda: trainer.epoch(ts))  # the compiled epoch's first run
+    ts, _ = timed("second_epoch_s", lambda: trainer.epoch(ts))  # (the epoch donates its input state)
+    probe = timed("probe_build_s", lambda: make_quality_probe(cfg, subjects, trainer))
+    t = time.monotonic()
+    q = probe.evaluate(ts)
+    doc["probe_first_eval_s"] = round(time.monotonic() - t, 2)
+    t = time.monotonic()
+    probe.evaluate(ts, pd=False)
+    doc["probe_second_eval_s"] = round(time.monotonic() - t, 2)
+    doc["probe_pd"] = {k: v for k, v in q.record.items() if k in ("quality_pd/hip_rmse_rad", "quality_pd/knee_rmse_rad")}
+    print(doc, flush=True)
+    write_results(doc, args.out, "setup_profile", doc["device"])
+
+
+if __name__ == "__main__":
+    main()
