@@ -91,22 +91,11 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
     return FeedforwardResult(coeffs=best, rmse_rad=history, best_iteration=best_it, candidates=np.stack(candidates))
 
 
-def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float) -> np.ndarray:
-    """PD + feedforward with a zero residual on the MJX walker, one batched rollout over slots.
-
-    ``env``: a WalkerEnv with the feedforward on; slot i runs combination ``combinations[i]`` with the
-    feedforward ``coeffs[i]`` ([N, n_act, 2H+1] N*m) from the unbatched env state ``starts[i]`` for
-    ``seconds``. Returns [N, 2]: the (hip, knee) RMSE (rad) after ``transient_s``, inf for a slot that fell
-    or went non-finite (as ``rollout_pd_ff`` scores the C twin)."""
+def _check_program(env, axes, n: int, steps: int, skip: int):
+    """The jitted batched rollout of ``check_on_mjx``: (sys_v, state0) -> (fell [n], squared errors [n, 4])."""
     import jax
     import jax.numpy as jnp
 
-    n = len(combinations)
-    sys_v, axes = env.slot_sys(combinations)
-    sys_v = sys_v.replace(ff_coeffs=jnp.asarray(coeffs, jnp.float32))
-    state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
-    steps = int(round(seconds / env.dt))
-    skip = int(round(transient_s / env.dt))
     hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
     zero = jnp.zeros((n, env.action_size), jnp.float32)
 
@@ -123,20 +112,75 @@ def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, 
         (_, fell, sq), _ = jax.lax.scan(body, init, jnp.arange(steps))
         return fell, sq
 
-    fell, sq = jax.device_get(jax.jit(run)(sys_v, state0))
+    return jax.jit(run)
+
+
+def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float):
+    import jax.numpy as jnp
+
+    sys_v, axes = env.slot_sys(combinations)
+    sys_v = sys_v.replace(ff_coeffs=jnp.asarray(coeffs, jnp.float32))
+    steps = int(round(seconds / env.dt))
+    skip = int(round(transient_s / env.dt))
+    return _check_program(env, axes, len(combinations), steps, skip), sys_v, steps, skip
+
+
+def compile_lowered(name: str, lowered):
+    """The default ``compiler``: compile ``lowered`` (a ``jax.stages.Lowered``) here and now. A ``compiler``
+    (name, lowered) -> compiled executable may instead hand over one compiled before
+    (``gait_mjx.training.precompile.Precompile.compile``)."""
+    return lowered.compile()
+
+
+def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float,
+                 compiler=compile_lowered) -> np.ndarray:
+    """PD + feedforward with a zero residual on the MJX walker, one batched rollout over slots.
+
+    ``env``: a WalkerEnv with the feedforward on; slot i runs combination ``combinations[i]`` with the
+    feedforward ``coeffs[i]`` ([N, n_act, 2H+1] N*m) from the unbatched env state ``starts[i]`` for
+    ``seconds``. Returns [N, 2]: the (hip, knee) RMSE (rad) after ``transient_s``, inf for a slot that fell
+    or went non-finite (as ``rollout_pd_ff`` scores the C twin). ``compiler("check", lowered)`` compiles
+    the rollout (see ``compile_lowered``)."""
+    import jax
+    import jax.numpy as jnp
+
+    program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s)
+    state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+    fell, sq = jax.device_get(compiler("check", program.lower(sys_v, state0))(sys_v, state0))
     rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
     out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
     out[np.asarray(fell)] = np.inf
     return out
 
 
-def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float) -> list[FeedforwardResult]:
+def lower_check(env, combinations, start_shape, seconds: float, transient_s: float, starts=None, coeffs=None):
+    """``check_on_mjx``'s program for these slots, lowered (``jax.stages.Lowered``): for the start state's
+    shapes ``start_shape`` (unbatched, ``jax.eval_shape`` of the twin's reset) and a zero feedforward (it is an
+    argument), or for the given ``starts`` and ``coeffs`` as ``check_on_mjx`` lowers it. The first is the
+    second's program before the ILC has run (``gait_mjx.training.precompile``)."""
+    import jax
+    import jax.numpy as jnp
+
+    n = len(combinations)
+    if coeffs is None:
+        coeffs = np.zeros((n, env.action_size, 2 * env.config.control.feedforward_harmonics + 1))
+    program, sys_v, _, _ = _check_inputs(env, combinations, coeffs, seconds, transient_s)
+    if starts is not None:
+        return program.lower(sys_v, jax.tree.map(lambda *x: jnp.stack(x), *starts))
+    # the real starts are a jitted reset's outputs, committed to the default device: a different signature otherwise
+    placed = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    state0 = jax.tree.map(lambda x: jax.ShapeDtypeStruct((n,) + tuple(x.shape), x.dtype, sharding=placed), start_shape)
+    return program.lower(sys_v, state0)
+
+
+
+def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=compile_lowered) -> list[FeedforwardResult]:
     """``learnt``: ``(combination, start_state, FeedforwardResult)`` per walker. Every candidate of every result
     runs in one ``check_on_mjx`` rollout on its walker from its start; each result comes back keeping the
     candidate with the lowest hip + knee RMSE there (the first of equals), with ``check_rmse_rad`` filled in."""
     slots = [(w, k) for w, (_, _, res) in enumerate(learnt) for k in range(len(res.candidates))]
     err = check_on_mjx(env, [learnt[w][0] for w, _ in slots], [learnt[w][1] for w, _ in slots],
-                       np.stack([learnt[w][2].candidates[k] for w, k in slots]), seconds, transient_s)
+                       np.stack([learnt[w][2].candidates[k] for w, k in slots]), seconds, transient_s, compiler)
     out = []
     for w, (_, _, res) in enumerate(learnt):
         mine = [tuple(float(x) for x in err[j]) for j, (sw, _) in enumerate(slots) if sw == w]

@@ -168,9 +168,11 @@ class WalkerEnv(Env):
     """Planar walker tracking a subject's reference gait (see the module docstring for the tables)."""
 
     def __init__(self, config: WalkerEnvConfig, subjects: Sequence[SubjectReference], mass_scales: Sequence[float] = (1.0,),
-                 feedforward: Mapping[str, np.ndarray] | None = None):
+                 feedforward: Mapping[str, np.ndarray] | None = None, compiler: Callable | None = None):
         """``feedforward``: {subject_id: coeffs [n_act, 2H+1] N*m} already learnt for this config (another env's
-        ``feedforward_coeffs``, e.g. the training env's for the quality probe); subjects not in it are learnt."""
+        ``feedforward_coeffs``, e.g. the training env's for the quality probe); subjects not in it are learnt.
+        ``compiler(name, lowered)``: compiles the MJX check of the ILC's iterations (default: here and now,
+        ``feedforward.compile_lowered``; ``gait_mjx.training.precompile`` hands over one compiled meanwhile)."""
         config.validate()
         if not subjects:
             raise EnvConfigError("WalkerEnv: no subjects given")
@@ -236,7 +238,7 @@ class WalkerEnv(Env):
         self.feedforward_results: dict = {}
         self.feedforward_timing_s: dict[str, float] = {}  # wall time of the start states ("start_s"), the ILC ("ilc_s") and the MJX check ("check_s")
         if self.uses_feedforward:
-            self._learn_feedforward(dict(feedforward or {}))
+            self._learn_feedforward(dict(feedforward or {}), compiler)
 
     # ------------------------------------------------------------------ feedforward (gait_mjx.envs.feedforward)
     @property
@@ -251,7 +253,27 @@ class WalkerEnv(Env):
             out.setdefault(self.subjects[i].subject_id, np.asarray(self._sys_list[c].ff_coeffs))
         return out
 
-    def _learn_feedforward(self, known: dict[str, np.ndarray]) -> None:
+    def nominal_combination(self, subject_index: int) -> int:
+        """The combination of subject ``subject_index`` whose mass scale is nearest 1 (where its ILC runs)."""
+        combos = [c for c, (si, _) in enumerate(self.combinations) if si == subject_index]
+        return min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
+
+    def feedforward_twin(self) -> "WalkerEnv":
+        """The env the ILC runs in (on the MuJoCo C twin): this config without a feedforward, a deterministic
+        phase-0 reset, the same subjects and mass scales."""
+        cfg = self.config
+        plain = dataclasses.replace(
+            cfg, control=dataclasses.replace(cfg.control, feedforward_iterations=0),
+            reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
+        return WalkerEnv(plain, self.subjects, self.mass_scales)
+
+    def feedforward_check_combinations(self, subject_indices: Sequence[int]) -> list[int]:
+        """The combination of every slot of the MJX check (``feedforward.keep_best_on_mjx``) of these subjects:
+        each subject's nominal walker once per ILC iteration (0 = plain PD included)."""
+        n = self.config.control.feedforward_iterations + 1
+        return [self.nominal_combination(i) for i in subject_indices for _ in range(n)]
+
+    def _learn_feedforward(self, known: dict[str, np.ndarray], compiler: Callable | None = None) -> None:
         """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset;
         subjects in ``known`` take those coefficients instead (checked for shape)."""
         from gait_mjx.envs.feedforward import learn_feedforward
@@ -270,18 +292,13 @@ class WalkerEnv(Env):
         self.sys = self._sys_list[0]
         if not todo:
             return
-        cfg = self.config
-        ctl = cfg.control
-        plain = dataclasses.replace(
-            cfg, control=dataclasses.replace(ctl, feedforward_iterations=0),
-            reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
-        twin = WalkerEnv(plain, self.subjects, self.mass_scales)
+        ctl = self.config.control
+        twin = self.feedforward_twin()
         reset = jax.jit(twin.reset_with_sys)
         t0 = time.monotonic()
         starts = {}  # subject index -> (nominal combination, its deterministic phase-0 start state)
         for i in todo:
-            combos = [c for c, (si, _) in enumerate(self.combinations) if si == i]
-            nominal = min(combos, key=lambda c: abs(self.combinations[c][1] - 1.0))
+            nominal = self.nominal_combination(i)
             starts[i] = (nominal, reset(twin.combination_sys(nominal), jax.random.PRNGKey(0)))
         jax.block_until_ready([st for _, st in starts.values()])
         self.feedforward_timing_s["start_s"] = time.monotonic() - t0  # the reset's compile, mostly
@@ -296,8 +313,11 @@ class WalkerEnv(Env):
         if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
             from gait_mjx.envs.feedforward import keep_best_on_mjx
 
+            from gait_mjx.envs.feedforward import compile_lowered
+
             t0 = time.monotonic()
-            kept = keep_best_on_mjx(self, [learnt[i] for i in todo], ctl.feedforward_check_s, ctl.feedforward_transient_s)
+            kept = keep_best_on_mjx(self, [learnt[i] for i in todo], ctl.feedforward_check_s, ctl.feedforward_transient_s,
+                                    compiler or compile_lowered)
             learnt = {i: (learnt[i][0], learnt[i][1], res) for i, res in zip(todo, kept)}
             self.feedforward_timing_s["check_s"] = time.monotonic() - t0  # its compile included
         for i in todo:

@@ -103,7 +103,12 @@ def main(args: argparse.Namespace) -> int:
         return 0
 
     t_build = time.monotonic()
-    trainer = make_trainer(cfg, subjects, devices=getattr(args, "devices", None))
+    from gait_mjx.training.precompile import Precompile
+
+    devices = getattr(args, "devices", None)
+    pre = Precompile.start(cfg, subjects, devices)  # the check, probe and epoch compile while the ILC runs
+    compiler = None if pre is None else pre.compile
+    trainer = make_trainer(cfg, subjects, devices=devices, compiler=compiler)
     print(f"gait-mjx train: config {cfg.name!r}, {len(subjects)} subject(s) {[s.subject_id for s in subjects]}, "
           f"{trainer.num_trainings} training(s) x {cfg.ddpg.num_envs} walkers, backend {jax.default_backend()}, "
           f"{describe(trainer.mesh)}, run {run.path}")
@@ -111,7 +116,9 @@ def main(args: argparse.Namespace) -> int:
     if is_primary():  # a multi-host run's inputs and logs are process 0's
         run.write_inputs(cfg, subjects, ref_path, keep_reference=resume)
     res = run.train(trainer, cfg, subjects, budget, resume_meta=meta, progress=not args.no_progress,
-                    launched=t_launch, built=t_build)
+                    launched=t_launch, built=t_build, compiler=compiler)
+    if pre is not None:
+        print(pre.summary())
     state = "finished" if res.finished else "stopped"
     r = res.last.get("_episode_return")
     r = None if r is None else np.asarray(r, dtype=float)

@@ -148,6 +148,7 @@ class QualityProbe:
             return {k: sig[k] for k in SIGNALS}
 
         self._program = jax.jit(program)
+        self._compiled = self._compiler = None  # compile()'s executable; set_compiler's
         self.device = device or jax.devices()[0]
         self._sys_v = jax.device_put(sys_v, self.device)
         self._keys = jax.device_put(keys, self.device)
@@ -165,8 +166,33 @@ class QualityProbe:
 
             actor_params, normalizer = tree_to_host((actor_params, normalizer))
         actor_params, normalizer = jax.device_put((actor_params, normalizer), self.device)
-        out = self._program(actor_params, normalizer, self._mask, self._sys_v, self._keys)
+        if self._compiled is None and self._compiler is not None:
+            self.compile(actor_params, normalizer, self._compiler)
+        run = self._program if self._compiled is None else self._compiled
+        out = run(actor_params, normalizer, self._mask, self._sys_v, self._keys)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+
+    def lower(self, actor_params, normalizer):
+        """The probe's program lowered for parameters of these shapes (arrays or ``jax.ShapeDtypeStruct``s,
+        e.g. ``trainer.abstract_state()``'s), placed as ``signals`` places them: ``jax.stages.Lowered``."""
+        import jax
+
+        def placed(x):
+            return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=jax.sharding.SingleDeviceSharding(self.device))
+
+        params, stats = jax.tree.map(placed, (actor_params, normalizer))
+        return self._program.lower(params, stats, self._mask, self._sys_v, self._keys)
+
+    def compile(self, actor_params, normalizer, compiler: Callable | None = None):
+        """Compile ``lower(...)`` ahead of time (``compiler(name, lowered)`` may hand over one compiled
+        elsewhere: ``gait_mjx.training.precompile``); ``signals`` then runs it. Returns the executable."""
+        lowered = self.lower(actor_params, normalizer)
+        self._compiled = lowered.compile() if compiler is None else compiler("probe", lowered)
+        return self._compiled
+
+    def set_compiler(self, compiler: Callable | None) -> None:
+        """The first ``signals`` compiles through ``compiler`` (``compile``) instead of jit's own compile."""
+        self._compiler = compiler
 
     def metrics(self, signals: dict[str, np.ndarray], offset: int = 0) -> list[dict]:
         """``walker_metrics`` of every slot (what ``gait-mjx eval`` computes for the nominal mass); ``offset``

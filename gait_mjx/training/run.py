@@ -22,10 +22,11 @@ from gait_mjx.config import load_config
 from gait_mjx.data.reference import SubjectReference, load_references
 from gait_mjx.training.config import TrainConfig
 
-def make_env(cfg: TrainConfig, subjects: Sequence[SubjectReference]):
+def make_env(cfg: TrainConfig, subjects: Sequence[SubjectReference], compiler: Callable | None = None):
+    """The training env (``compiler``: see ``WalkerEnv``; ``gait_mjx.training.precompile`` gives one)."""
     from gait_mjx.envs.walker_env import WalkerEnv
 
-    return WalkerEnv(cfg.env, list(subjects), tuple(cfg.run.mass_scales))
+    return WalkerEnv(cfg.env, list(subjects), tuple(cfg.run.mass_scales), compiler=compiler)
 
 
 def tracking_fn(env) -> Callable:
@@ -57,28 +58,31 @@ def trainings_of(cfg: TrainConfig, subjects: Sequence[SubjectReference], num_tra
 
 
 def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=None, hparams: dict | None = None,
-                 num_trainings: int = 1, devices: int | None = 1) -> DDPGTrainer:
+                 num_trainings: int = 1, devices: int | None = 1, compiler: Callable | None = None) -> DDPGTrainer:
     """The walker's DDPGTrainer. ``num_trainings`` > 1: that many independent trainings of all subjects in one
     program (a sweep's members; ``hparams`` = {SWEEPABLE name: one value per training}).
 
     ``devices``: how many of the visible devices it spreads over (``gait_mjx.training.devices.plan_mesh``:
     trainings over groups of devices, walkers and replay within a group); None: all of them (what
-    ``gait-mjx train`` does without ``--devices``); 1 (the default here): one device."""
+    ``gait-mjx train`` does without ``--devices``); 1 (the default here): one device. ``compiler(name, lowered)``
+    compiles the env's MJX check and the first epoch (``gait_mjx.training.precompile``; default: jit's own)."""
     from gait_mjx.training.devices import plan_mesh
     from gait_mjx.training.quality import check_quality_config
 
     check_quality_config(cfg.run)
     n = cfg.ddpg.num_envs
     mesh = plan_mesh(devices, trainings_of(cfg, subjects, num_trainings), n, cfg.ddpg.buffer_size)
-    env = make_env(cfg, subjects) if env is None else env
+    env = make_env(cfg, subjects, compiler) if env is None else env
     if cfg.run.per_subject and len(subjects) > 1:
         fns = per_subject_randomization_fns(env, n)
     else:
         fns = env.randomization_fn(n)
         if num_trainings > 1:
             fns = [fns] * int(num_trainings)
-    return DDPGTrainer(env, cfg.ddpg, env.config.episode_length_steps, randomization_fns=fns, track_fn=tracking_fn(env),
-                       hparams=hparams, mesh=mesh)
+    trainer = DDPGTrainer(env, cfg.ddpg, env.config.episode_length_steps, randomization_fns=fns, track_fn=tracking_fn(env),
+                          hparams=hparams, mesh=mesh)
+    trainer.set_compiler(compiler)
+    return trainer
 
 
 @dataclasses.dataclass

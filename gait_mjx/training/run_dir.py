@@ -167,12 +167,13 @@ class RunDir:
 
     def train(self, trainer, cfg, subjects: Sequence, budget, *, resume_meta: dict | None = None, ts=None,
               meta: dict | None = None, progress: bool = True, launched: float | None = None,
-              built: float | None = None, log=print):
+              built: float | None = None, log=print, compiler=None):
         """Train here until a stopping rule (``gait_mjx.training.loop.train_loop``): from the newest intact
         checkpoint when ``resume_meta`` is given, else from ``ts`` (default ``trainer.init()``), with the
         in-training quality probe of ``run.eval_every_epochs``. ``launched``: ``time.monotonic()`` when the
         work of this run began (its log's ``setup_s`` counts from there); ``built``: when building the trainer
-        began (announces the compilation with the setup time so far). Returns the LoopResult."""
+        began (announces the compilation with the setup time so far); ``compiler``: the probe's first
+        compile goes through it (``gait_mjx.training.precompile``). Returns the LoopResult."""
         from gait_mjx.training.devices import is_primary
         from gait_mjx.training.logging import RunLogger
         from gait_mjx.training.loop import train_loop
@@ -195,6 +196,8 @@ class RunDir:
                         + " (ILC on the C twin; check on the MJX walker, its compile included)")
                 log(f"compiling the training epoch (first epoch; setup {time.monotonic() - built:.1f} s so far) ...")
             probe = make_quality_probe(cfg, subjects, trainer) if cfg.run.eval_every_epochs > 0 else None
+            if probe is not None:
+                probe.set_compiler(compiler)
             if is_primary():
                 logger = RunLogger(self.path, budget.total_env_steps, trainer.env_steps(ts), progress=progress,
                                    resume_epoch=start_epoch)  # one record per epoch: later ones are redone

@@ -288,6 +288,7 @@ class DDPGTrainer:
             vmap = jax.vmap if self.mesh is None else (lambda f: jax.vmap(f, spmd_axis_name=sharding.TRAIN))
             init_fn, epoch_fn = vmap(init_fn), vmap(epoch_fn)
         self._epoch_compiled = None  # compile_epoch's executable of self._epoch, once built
+        self._compiler = None  # set_compiler's
         if self.mesh is None:
             self.hparams = jax.device_put(self.hparams, self.device)
             self._init = jax.jit(init_fn)
@@ -329,18 +330,36 @@ class DDPGTrainer:
             return jax.device_put(zeros(abstract), self.device)
         return jax.jit(lambda: zeros(abstract), out_shardings=self.state_sharding.buffer)()
 
-    def compile_epoch(self) -> float:
+    def lower_epoch(self, ts: TrainingState | None = None):
+        """The training epoch's program lowered for ``ts`` (default: the state's shapes, placed as ``epoch``
+        places a state, so the program is the one ``epoch`` runs): ``jax.stages.Lowered``."""
+        if ts is None:
+            abstract = self.abstract_state()
+            placed = (jax.tree.map(lambda _: jax.sharding.SingleDeviceSharding(self.device), abstract)
+                      if self.mesh is None else self.state_sharding)
+            ts = jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, placed)
+        else:
+            ts = self.place(ts)
+        return self._epoch.lower(ts, self.sys_v, self.hparams)
+
+    def compile_epoch(self, compiler: Callable | None = None) -> float:
         """Compile the training epoch ahead of time (from the state's shapes, before ``init``; safe in a
         thread beside other work: XLA compiles without the GIL); ``epoch`` then runs that executable.
-        Returns the seconds it took."""
+        ``compiler(name, lowered) -> compiled`` (default: ``lowered.compile()``) may hand over one compiled
+        elsewhere. Returns the seconds it took."""
         t = time.monotonic()
-        abstract = self.abstract_state()
-        if self.mesh is not None:
-            abstract = jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, self.state_sharding)
-        self._epoch_compiled = self._epoch.lower(abstract, self.sys_v, self.hparams).compile()
+        lowered = self.lower_epoch()
+        self._epoch_compiled = lowered.compile() if compiler is None else compiler("epoch", lowered)
         return time.monotonic() - t
 
+    def set_compiler(self, compiler: Callable | None) -> None:
+        """The first ``epoch`` compiles through ``compiler("epoch", lowered)`` (``compile_epoch``) instead of
+        jit's own compile (``gait_mjx.training.precompile`` hands over the epoch it compiled meanwhile)."""
+        self._compiler = compiler
+
     def epoch(self, ts: TrainingState) -> tuple[TrainingState, dict]:
+        if self._epoch_compiled is None and self._compiler is not None:
+            self.compile_epoch(self._compiler)
         run = self._epoch_compiled if self._epoch_compiled is not None else self._epoch
         return run(self.place(ts), self.sys_v, self.hparams)
 

@@ -1,0 +1,146 @@
+"""Compile a run's device programs in the background while its feedforward is being learnt.
+
+    pre = Precompile.start(cfg, subjects)                     # None where it cannot help
+    trainer = make_trainer(cfg, subjects, compiler=pre.compile)   # the env's check and the first epoch
+    probe.set_compiler(pre.compile)                           # the quality probe's first evaluation
+
+The feedforward's ILC (MuJoCo C on the host's CPUs) must finish before the training env exists, and the
+programs compiled after it would wait for it: the MJX check of the ILC's iterations, the quality probe and
+the training epoch, about 100 s of XLA compiles on a 2-core CPU (``experiments/setup_profile.py``). Each
+takes the walkers' systems, their feedforward included, as arguments, so a *placeholder* of the run (the same
+config, subjects and mass scales with a stand-in feedforward, built in a second without ILC:
+``placeholder_env``) has the same programs. ``start`` lowers and compiles the placeholder's in background
+threads (XLA compiles without holding the GIL) while the ILC runs.
+
+``compile(name, lowered)`` is the ``compiler`` the run's own objects call when they would compile: it waits
+for the background program ``name`` and hands its executable over if the run's program lowered to the same
+text (then it is the same program: same computation, same bits), else compiles ``lowered`` itself. So nothing
+depends on it for correctness; ``handed_over`` and ``compiled_here`` say which happened. Each placeholder
+program has its own env object (``WalkerEnv.reset_with_sys`` swaps ``env.sys`` while it traces).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Sequence
+
+import numpy as np
+
+PROGRAMS = ("check", "epoch", "probe")
+
+
+def placeholder_env(cfg, subjects: Sequence):
+    """The run's training env with a stand-in feedforward instead of the ILC's (built without ILC): one
+    constant per subject, different for each, so that the walkers' systems are laid out as the run's are
+    (``WalkerEnv.slot_sys`` keeps a leaf equal over all walkers unbatched, which would be another program)."""
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.envs.walker_model import actuated_names
+
+    shape = (len(actuated_names(cfg.env.model)), 2 * cfg.env.control.feedforward_harmonics + 1)
+    return WalkerEnv(cfg.env, list(subjects), tuple(cfg.run.mass_scales),
+                     feedforward={s.subject_id: np.full(shape, float(i)) for i, s in enumerate(subjects)})
+
+
+class Precompile:
+    """The background compiles of one run (see the module docstring)."""
+
+    def __init__(self, cfg, subjects: Sequence, devices: int | None = 1):
+        self.timing_s: dict[str, float] = {}  # program -> seconds its background lowering + compile took
+        self.errors: dict[str, str] = {}  # program -> the one-line error that stopped its background compile
+        self.handed_over: list[str] = []  # programs the run took from here
+        self.compiled_here: list[str] = []  # programs the run compiled itself (another text, or an error here)
+        self._done: dict[str, tuple[str, object]] = {}  # program -> (lowered text, compiled executable)
+        self._cfg, self._subjects, self._devices = cfg, list(subjects), devices
+        self._threads: dict[str, threading.Thread] = {}
+        self._probe_started = threading.Event()  # set once the epoch's thread has started the probe's (or will not)
+        if cfg.env.control.feedforward_check_s > 0:
+            self._threads["check"] = self._thread("check", self._lower_check)
+        self._threads["epoch"] = self._thread("epoch", self._lower_training)  # starts "probe" when its trainer exists
+
+    @classmethod
+    def start(cls, cfg, subjects: Sequence, devices: int | None = 1) -> "Precompile | None":
+        """The background compiles of this run, started; None where nothing would wait for them (no
+        feedforward to learn: the programs are compiled right away anyway)."""
+        if cfg.env.control.feedforward_iterations <= 0:
+            return None
+        return cls(cfg, subjects, devices)
+
+    # --- the placeholders' programs ----------------------------------------------------------------------
+
+    def _lower_check(self):
+        import jax
+
+        from gait_mjx.envs.feedforward import lower_check
+
+        env = placeholder_env(self._cfg, self._subjects)
+        twin = env.feedforward_twin()
+        combos = env.feedforward_check_combinations(range(len(self._subjects)))
+        start = jax.eval_shape(twin.reset_with_sys, twin.combination_sys(combos[0]), jax.random.PRNGKey(0))
+        c = self._cfg.env.control
+        return lower_check(env, combos, start, c.feedforward_check_s, c.feedforward_transient_s)
+
+    def _lower_training(self):
+        from gait_mjx.training.quality import make_quality_probe
+        from gait_mjx.training.run import make_trainer
+
+        try:
+            trainer = make_trainer(self._cfg, self._subjects, env=placeholder_env(self._cfg, self._subjects),
+                                   devices=self._devices)
+            if self._cfg.run.eval_every_epochs > 0:  # the probe's program beside the epoch's, in a third thread
+                abstract = trainer.abstract_state()
+                self._threads["probe"] = self._thread("probe", lambda: make_quality_probe(
+                    self._cfg, self._subjects, trainer).lower(abstract.actor_params, abstract.normalizer))
+        finally:
+            self._probe_started.set()
+        return trainer.lower_epoch()
+
+    def _thread(self, name: str, lower) -> threading.Thread:
+        def run():
+            t = time.monotonic()
+            try:
+                lowered = lower()
+                self._done[name] = (lowered.as_text(), lowered.compile())
+            except Exception as e:  # the run compiles this program itself then; errors says why
+                self.errors[name] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            self.timing_s[name] = round(time.monotonic() - t, 2)
+
+        th = threading.Thread(target=run, name=f"gait-mjx precompile {name}", daemon=True)
+        th.start()
+        return th
+
+    # --- the run's side ------------------------------------------------------------------------------------
+
+    def compile(self, name: str, lowered):
+        """The executable of the run's program ``lowered`` (``jax.stages.Lowered``) named ``name``: the
+        background one once it is compiled, if it is the same program (the same lowered text), else
+        ``lowered.compile()``. Each background program is handed over once."""
+        if name == "probe":
+            self._probe_started.wait()  # the probe's thread is started by the epoch's
+        th = self._threads.get(name)
+        if th is not None:
+            th.join()
+        done = self._done.pop(name, None)
+        if done is not None and done[0] == lowered.as_text():
+            self.handed_over.append(name)
+            return done[1]
+        self.compiled_here.append(name)
+        return lowered.compile()
+
+    def wait(self) -> dict[str, float]:
+        """Block until every background compile is done; {program: seconds}."""
+        self._probe_started.wait()
+        for th in list(self._threads.values()):
+            th.join()
+        return dict(self.timing_s)
+
+    def summary(self) -> str:
+        """One line for the run's log: each program's background time and whether the run took it."""
+        parts = []
+        for k in PROGRAMS:
+            if k in self.timing_s:
+                how = ("handed over" if k in self.handed_over else "compiled again here" if k in self.compiled_here
+                       else "not used yet")
+                parts.append(f"{k} {self.timing_s[k]:.1f} s ({how})")
+        errs = "".join(f"; {k} failed in the background ({e})" for k, e in self.errors.items())
+        return "compiled while the feedforward was learnt: " + ", ".join(parts) + errs

@@ -1,0 +1,138 @@
+"""Background compiles of a run (gait_mjx.training.precompile): the placeholder's programs are the run's.
+
+A background program is handed over when the run's program lowers to the same text, so the property that
+makes the background compiles pay is that a placeholder with a stand-in feedforward lowers the
+MJX check, the training epoch and the quality probe to exactly the text the run lowers them to with its
+learnt feedforward (``placeholder_env``). Fast: lowering traces but does not compile (except the twin's reset for real starts).
+The slow test runs it end to end against a run without it."""
+
+import dataclasses
+import threading
+
+import jax
+import numpy as np
+import pytest
+
+from gait_mjx.config import apply_overrides
+from gait_mjx.envs import feedforward as ff
+from gait_mjx.envs.synthetic import synthetic_reference
+from gait_mjx.envs.walker_env import WalkerEnv
+from gait_mjx.training.config import default_train_config
+from gait_mjx.training.precompile import Precompile, placeholder_env
+from gait_mjx.training.quality import make_quality_probe
+from gait_mjx.training.run import make_trainer
+
+OVERRIDES = ["env.control.feedforward_iterations=1", "env.control.feedforward_window_s=3",
+             "env.control.feedforward_transient_s=1", "env.control.feedforward_check_s=2",
+             "ddpg.num_envs=8", "ddpg.batch_size=16", "ddpg.actor_hidden=16", "ddpg.critic_hidden=16",
+             "ddpg.steps_per_epoch=2", "ddpg.buffer_size=512", "ddpg.learning_starts=16", "run.mass_scales=0.95,1.0",
+             "run.eval_every_epochs=1"]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = apply_overrides(default_train_config(), OVERRIDES).validate()
+    subjects = [synthetic_reference("synA"), synthetic_reference("synB", stride_time_s=1.2, speed_mps=1.1)]
+    c = cfg.env.control
+    shape = (4, 2 * c.feedforward_harmonics + 1)
+    rng = np.random.default_rng(0)
+    learnt = {s.subject_id: rng.normal(0.0, 5.0, shape) for s in subjects}  # as if the ILC had found these
+    real = WalkerEnv(cfg.env, subjects, tuple(cfg.run.mass_scales), feedforward=learnt)
+    placeholder = placeholder_env(cfg, subjects)
+    return cfg, subjects, real, placeholder
+
+
+def test_the_placeholders_check_is_the_runs_check(setup):
+    cfg, subjects, real, placeholder = setup
+    c = cfg.env.control
+    combos = real.feedforward_check_combinations(range(len(subjects)))
+    assert combos == [real.nominal_combination(0)] * 2 + [real.nominal_combination(1)] * 2  # 1 iteration + plain PD
+    assert real.combinations[real.nominal_combination(1)] == (1, 1.0)
+    twin = real.feedforward_twin()
+    reset = jax.jit(twin.reset_with_sys)  # how the env computes the starts it checks from
+    starts = [reset(twin.combination_sys(k), jax.random.PRNGKey(0)) for k in combos]
+    coeffs = np.stack([real.feedforward_coeffs[s.subject_id] for s in subjects for _ in range(2)])
+    theirs = ff.lower_check(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s, starts=starts, coeffs=coeffs)
+    ptwin = placeholder.feedforward_twin()
+    shape = jax.eval_shape(ptwin.reset_with_sys, ptwin.combination_sys(combos[0]), jax.random.PRNGKey(0))
+    ours = ff.lower_check(placeholder, combos, shape, c.feedforward_check_s, c.feedforward_transient_s)
+    assert ours.as_text() == theirs.as_text()
+    other = ff.lower_check(placeholder, combos, shape, c.feedforward_check_s + 1.0, c.feedforward_transient_s)
+    assert other.as_text() != theirs.as_text()  # the comparison can fail: a longer check is another program
+
+
+def test_the_placeholders_epoch_and_probe_are_the_runs(setup):
+    cfg, subjects, real, placeholder = setup
+    run_trainer = make_trainer(cfg, subjects, env=real)
+    ts = run_trainer.init()
+    pl_trainer = make_trainer(cfg, subjects, env=placeholder)
+    assert pl_trainer.lower_epoch().as_text() == run_trainer.lower_epoch(ts).as_text()
+    run_probe = make_quality_probe(cfg, subjects, run_trainer)
+    pl_probe = make_quality_probe(cfg, subjects, pl_trainer)
+    abstract = pl_trainer.abstract_state()
+    assert pl_probe.lower(abstract.actor_params, abstract.normalizer).as_text() == \
+        run_probe.lower(ts.actor_params, ts.normalizer).as_text()
+    wider = make_trainer(apply_overrides(cfg, ["ddpg.actor_hidden=24"]).validate(), subjects, env=placeholder)
+    assert wider.lower_epoch().as_text() != run_trainer.lower_epoch(ts).as_text()
+
+
+def test_start_only_where_something_waits(setup):
+    cfg, subjects, _, _ = setup
+    no_ff = dataclasses.replace(cfg, env=dataclasses.replace(
+        cfg.env, control=dataclasses.replace(cfg.env.control, feedforward_iterations=0)))
+    assert Precompile.start(no_ff, subjects) is None  # nothing runs before the trainer's own compiles
+
+
+class _Lowered:
+    def __init__(self, text):
+        self.text, self.compiled = text, 0
+
+    def as_text(self):
+        return self.text
+
+    def compile(self):
+        self.compiled += 1
+        return f"compiled {self.text}"
+
+
+def _precompile_with(done):
+    pre = Precompile.__new__(Precompile)  # its bookkeeping without the background threads
+    pre.timing_s, pre.errors, pre.handed_over, pre.compiled_here = {"epoch": 1.0, "check": 2.0}, {}, [], []
+    pre._done, pre._threads = dict(done), {}
+    pre._probe_started = threading.Event()
+    pre._probe_started.set()
+    return pre
+
+
+def test_compile_hands_over_only_the_same_program_and_only_once():
+    pre = _precompile_with({"epoch": ("module A", "background A"), "check": ("module C", "background C")})
+    same, other = _Lowered("module A"), _Lowered("module C'")
+    assert pre.compile("epoch", same) == "background A" and same.compiled == 0
+    assert pre.compile("check", other) == "compiled module C'" and other.compiled == 1  # another text: compiled here
+    again = _Lowered("module A")
+    assert pre.compile("epoch", again) == "compiled module A" and again.compiled == 1  # handed over once
+    assert pre.handed_over == ["epoch"] and pre.compiled_here == ["check", "epoch"]
+    assert pre.compile("probe", _Lowered("module P")) == "compiled module P"  # none in the background
+    assert "epoch 1.0 s (handed over)" in pre.summary() and "check 2.0 s (compiled again here)" in pre.summary()
+
+
+@pytest.mark.slow  # ~3 min on 2 cores: the run with the background compiles, and without, from scratch
+def test_a_run_with_background_compiles_takes_them_all_and_computes_the_same(setup):
+    cfg, subjects, _, _ = setup
+    pre = Precompile.start(cfg, subjects)
+    trainer = make_trainer(cfg, subjects, compiler=pre.compile)  # the real ILC, then the check
+    ts, m = trainer.epoch(trainer.init())
+    probe = make_quality_probe(cfg, subjects, trainer)
+    probe.set_compiler(pre.compile)
+    q = probe.evaluate(ts)
+    pre.wait()
+    assert not pre.errors and sorted(pre.handed_over) == ["check", "epoch", "probe"] and not pre.compiled_here
+    plain = make_trainer(cfg, subjects)
+    for sid, coeffs in trainer.env.feedforward_coeffs.items():  # the same ILC and check, compiled by jit
+        np.testing.assert_array_equal(coeffs, plain.env.feedforward_coeffs[sid])
+    ts2, m2 = plain.epoch(plain.init())
+    for a, b in zip(jax.tree.leaves(ts.actor_params), jax.tree.leaves(ts2.actor_params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    q2 = make_quality_probe(cfg, subjects, plain).evaluate(ts2)
+    assert q.record["quality_pd/hip_rmse_rad"] == q2.record["quality_pd/hip_rmse_rad"]
+    assert q.record["quality/knee_rmse_rad"] == q2.record["quality/knee_rmse_rad"]
