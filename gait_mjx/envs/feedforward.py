@@ -15,7 +15,8 @@ of ``harmonics`` harmonics per actuated joint, ``[n_act, 2H+1]``, evaluated by
 ``gait_mjx.data.fourier.fourier_eval`` in the MJX env and by its NumPy twin ``fourier_eval_np`` in C.
 
 Learnt per subject on the nominal link masses (the robot does not know a mass error), from the env's
-deterministic reset at phase 0; the residual policy is then trained on top of it.
+deterministic reset at phase 0; the residual policy is then trained on top of it. The env runs the subjects'
+``learn_feedforward`` in worker processes where the host has the cores (``gait_mjx.envs.feedforward_workers``).
 
 The C twin and the MJX walker are the same model in two engines, but a gait this close to two attractors
 can go different ways in them: for held-out subject 2014031 the C twin's best iteration tracks at

@@ -252,9 +252,10 @@ class WalkerEnv(Env):
         return out
 
     def _learn_feedforward(self, known: dict[str, np.ndarray]) -> None:
-        """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset;
+        """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset, in
+        worker processes on a host with the cores (``gait_mjx.envs.feedforward_workers``; ``GAIT_MJX_ILC_WORKERS``);
         subjects in ``known`` take those coefficients instead (checked for shape)."""
-        from gait_mjx.envs.feedforward import learn_feedforward
+        from gait_mjx.envs.feedforward_workers import learn_feedforward_jobs
 
         shape = (self._n_act, 2 * self.config.control.feedforward_harmonics + 1)
         for sid, ff in known.items():
@@ -285,13 +286,11 @@ class WalkerEnv(Env):
             starts[i] = (nominal, reset(twin.combination_sys(nominal), jax.random.PRNGKey(0)))
         jax.block_until_ready([st for _, st in starts.values()])
         self.feedforward_timing_s["start_s"] = time.monotonic() - t0  # the reset's compile, mostly
-        t0 = time.monotonic()
-        learnt = {}  # subject index -> (nominal combination, start state, FeedforwardResult)
-        for i in todo:
-            nominal, start = starts[i]
-            learnt[i] = (nominal, start, learn_feedforward(
-                twin, nominal, start, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
-                seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s))
+        t0 = time.monotonic()  # the subjects' ILCs, in worker processes where there are cores for them
+        results = learn_feedforward_jobs(
+            twin, [starts[i] for i in todo], ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
+            seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s)
+        learnt = {i: (*starts[i], res) for i, res in zip(todo, results)}  # i -> (nominal, start state, FeedforwardResult)
         self.feedforward_timing_s["ilc_s"] = time.monotonic() - t0
         if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
             from gait_mjx.envs.feedforward import keep_best_on_mjx
