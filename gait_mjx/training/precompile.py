@@ -14,13 +14,16 @@ threads (XLA compiles without holding the GIL) while the ILC runs.
 
 ``compile(name, lowered)`` is the ``compiler`` the run's own objects call when they would compile: it waits
 for the background program ``name`` and hands its executable over if the run's program lowered to the same
-text (then it is the same program: same computation, same bits), else compiles ``lowered`` itself. So nothing
+text up to how its private functions are named and shared (``canonical_text``; then it is the same program:
+same computation, same bits), else compiles ``lowered`` itself. So nothing
 depends on it for correctness; ``handed_over`` and ``compiled_here`` say which happened. Each placeholder
 program has its own env object (``WalkerEnv.reset_with_sys`` swaps ``env.sys`` while it traces).
 """
 
 from __future__ import annotations
 
+import hashlib
+import re
 import threading
 import time
 from typing import Sequence
@@ -50,6 +53,7 @@ class Precompile:
         self.errors: dict[str, str] = {}  # program -> the one-line error that stopped its background compile
         self.handed_over: list[str] = []  # programs the run took from here
         self.compiled_here: list[str] = []  # programs the run compiled itself (another text, or an error here)
+        self.differences: dict[str, str] = {}  # program -> where the run's text first differed from the background one
         self._done: dict[str, tuple[str, object]] = {}  # program -> (lowered text, compiled executable)
         self._cfg, self._subjects, self._devices = cfg, list(subjects), devices
         self._threads: dict[str, threading.Thread] = {}
@@ -100,7 +104,7 @@ class Precompile:
             t = time.monotonic()
             try:
                 lowered = lower()
-                self._done[name] = (lowered.as_text(), lowered.compile())
+                self._done[name] = (canonical_text(lowered), lowered.compile())
             except Exception as e:  # the run compiles this program itself then; errors says why
                 self.errors[name] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
             self.timing_s[name] = round(time.monotonic() - t, 2)
@@ -113,7 +117,7 @@ class Precompile:
 
     def compile(self, name: str, lowered):
         """The executable of the run's program ``lowered`` (``jax.stages.Lowered``) named ``name``: the
-        background one once it is compiled, if it is the same program (the same lowered text), else
+        background one once it is compiled, if it is the same program (``canonical_text``), else
         ``lowered.compile()``. Each background program is handed over once."""
         if name == "probe":
             self._probe_started.wait()  # the probe's thread is started by the epoch's
@@ -121,10 +125,13 @@ class Precompile:
         if th is not None:
             th.join()
         done = self._done.pop(name, None)
-        if done is not None and done[0] == lowered.as_text():
+        text = canonical_text(lowered)
+        if done is not None and done[0] == text:
             self.handed_over.append(name)
             return done[1]
         self.compiled_here.append(name)
+        if done is not None:
+            self.differences[name] = _first_difference(done[0], text)
         return lowered.compile()
 
     def wait(self) -> dict[str, float]:
@@ -143,4 +150,61 @@ class Precompile:
                        else "not used yet")
                 parts.append(f"{k} {self.timing_s[k]:.1f} s ({how})")
         errs = "".join(f"; {k} failed in the background ({e})" for k, e in self.errors.items())
+        errs += "".join(f"; {k} differed: {d}" for k, d in self.differences.items())
         return "compiled while the feedforward was learnt: " + ", ".join(parts) + errs
+
+
+_SYMBOL = re.compile(r"@[\w.$-]+")
+_FUNC = re.compile(r"^  func\.func (?:public |private )?(@[\w.$-]+)")
+
+
+def canonical_text(lowered) -> str:
+    """``lowered.as_text()`` as the program it is, forgetting how its private functions are named and shared.
+
+    The same program lowered in another thread or after other tracing can name its private functions
+    differently (``@dynamic_update_index_in_dim_209`` against ``_213``) and emit one helper twice where the
+    other calls one copy, as the lowering's caches had been filled. So each top-level function is replaced by a
+    digest of its text in which every function it calls is replaced by that function's digest (a Merkle hash,
+    bottom-up); what remains is the text outside the functions and each public function's digest. Equal results
+    mean equal programs (up to naming and sharing of identical functions), hence the same computation."""
+    funcs: dict[str, list[str]] = {}
+    outside, public, cur = [], [], None
+    for line in lowered.as_text().splitlines():
+        m = _FUNC.match(line)
+        if m:
+            cur = m.group(1)
+            funcs[cur] = [line]
+            if line.startswith("  func.func public"):
+                public.append(cur)
+        elif cur is not None:
+            funcs[cur].append(line)
+            if line == "  }":
+                cur = None
+        else:
+            outside.append(line)
+    digests: dict[str, str] = {}
+
+    def digest(name: str, calling: tuple = ()) -> str:
+        if name not in digests:
+            def callee(m):
+                n = m.group(0)
+                if n == name:
+                    return "@self"
+                return "@" + digest(n, calling + (name,)) if n in funcs and n not in calling else n
+
+            body = _SYMBOL.sub(callee, "\n".join(funcs[name]))
+            digests[name] = hashlib.sha256(body.encode()).hexdigest()
+        return digests[name]
+
+    return "\n".join(outside + [f"{n} {digest(n)}" for n in public])
+
+
+def _first_difference(a: str, b: str, width: int = 160) -> str:
+    """Where two lowered texts first differ: 'line N: <theirs> | <ours>' (each cut to ``width`` characters)."""
+    la, lb = a.splitlines(), b.splitlines()
+    for n, (x, y) in enumerate(zip(la, lb)):
+        if x != y:
+            i = next(k for k in range(min(len(x), len(y)) + 1) if k == min(len(x), len(y)) or x[k] != y[k])
+            lo = max(0, i - 40)
+            return f"line {n + 1}: {x[lo:lo + width]!r} | {y[lo:lo + width]!r}"
+    return f"{len(la)} against {len(lb)} lines"

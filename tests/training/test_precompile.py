@@ -18,7 +18,7 @@ from gait_mjx.envs import feedforward as ff
 from gait_mjx.envs.synthetic import synthetic_reference
 from gait_mjx.envs.walker_env import WalkerEnv
 from gait_mjx.training.config import default_train_config
-from gait_mjx.training.precompile import Precompile, placeholder_env
+from gait_mjx.training.precompile import Precompile, canonical_text, placeholder_env
 from gait_mjx.training.quality import make_quality_probe
 from gait_mjx.training.run import make_trainer
 
@@ -98,7 +98,7 @@ class _Lowered:
 def _precompile_with(done):
     pre = Precompile.__new__(Precompile)  # its bookkeeping without the background threads
     pre.timing_s, pre.errors, pre.handed_over, pre.compiled_here = {"epoch": 1.0, "check": 2.0}, {}, [], []
-    pre._done, pre._threads = dict(done), {}
+    pre._done, pre._threads, pre.differences = dict(done), {}, {}
     pre._probe_started = threading.Event()
     pre._probe_started.set()
     return pre
@@ -114,6 +114,39 @@ def test_compile_hands_over_only_the_same_program_and_only_once():
     assert pre.handed_over == ["epoch"] and pre.compiled_here == ["check", "epoch"]
     assert pre.compile("probe", _Lowered("module P")) == "compiled module P"  # none in the background
     assert "epoch 1.0 s (handed over)" in pre.summary() and "check 2.0 s (compiled again here)" in pre.summary()
+    assert pre.differences == {"check": "line 1: 'module C' | \"module C'\""}  # where the texts parted
+
+
+MODULE = """module @jit_f attributes {mhlo.num_partitions = 1 : i32} {
+  func.func public @main(%arg0: tensor<3xf32>) -> (tensor<3xf32>) {
+    %0 = call @clip_7(%arg0) : (tensor<3xf32>) -> tensor<3xf32>
+    %1 = call @where_3(%0) : (tensor<3xf32>) -> tensor<3xf32>
+    %2 = call @clip_7(%1) : (tensor<3xf32>) -> tensor<3xf32>
+    return %2 : tensor<3xf32>
+  }
+  func.func private @clip_7(%arg0: tensor<3xf32>) -> tensor<3xf32> {
+    %0 = stablehlo.abs %arg0 : tensor<3xf32>
+    return %0 : tensor<3xf32>
+  }
+  func.func private @where_3(%arg0: tensor<3xf32>) -> tensor<3xf32> {
+    %0 = stablehlo.negate %arg0 : tensor<3xf32>
+    return %0 : tensor<3xf32>
+  }
+}"""
+
+
+def test_canonical_text_forgets_how_functions_are_named_and_shared_and_nothing_else():
+    renamed = MODULE.replace("clip_7", "clip_9").replace("where_3", "where_4")
+    duplicated = MODULE.replace("%2 = call @clip_7(%1)", "%2 = call @clip_8(%1)").replace(
+        "  func.func private @where_3", "  func.func private @clip_8(%arg0: tensor<3xf32>) -> tensor<3xf32> {\n"
+        "    %0 = stablehlo.abs %arg0 : tensor<3xf32>\n    return %0 : tensor<3xf32>\n  }\n  func.func private @where_3")
+    assert "@clip_8" in duplicated and duplicated.count("stablehlo.abs") == 2
+    same = canonical_text(_Lowered(MODULE))
+    assert canonical_text(_Lowered(renamed)) == same and canonical_text(_Lowered(duplicated)) == same
+    for other in (MODULE.replace("stablehlo.negate", "stablehlo.exponential"),  # another helper
+                  MODULE.replace("%1 = call @where_3(%0)", "%1 = call @clip_7(%0)"),  # another call
+                  MODULE.replace("mhlo.num_partitions = 1", "mhlo.num_partitions = 2")):  # another module
+        assert canonical_text(_Lowered(other)) != same
 
 
 @pytest.mark.slow  # ~3 min on 2 cores: the run with the background compiles, and without, from scratch
