@@ -31,6 +31,18 @@ from typing import Sequence
 import numpy as np
 
 PROGRAMS = ("check", "epoch", "probe")
+ENABLE_ENV = "GAIT_MJX_PRECOMPILE"  # "0": compile in place, one program after the other (a host setting, not the config's)
+
+
+def enabled_by_env(environ=None) -> bool:
+    """Whether ``GAIT_MJX_PRECOMPILE`` allows the background compiles: unset or "1" yes, "0" no; anything
+    else is a one-line ValueError."""
+    import os
+
+    raw = (os.environ if environ is None else environ).get(ENABLE_ENV, "1").strip()
+    if raw not in ("0", "1"):
+        raise ValueError(f"environment variable {ENABLE_ENV}={raw!r}: expected 0 (compile in place) or 1 (in the background)")
+    return raw == "1"
 
 
 def placeholder_env(cfg, subjects: Sequence):
@@ -65,8 +77,8 @@ class Precompile:
     @classmethod
     def start(cls, cfg, subjects: Sequence, devices: int | None = 1) -> "Precompile | None":
         """The background compiles of this run, started; None where nothing would wait for them (no
-        feedforward to learn: the programs are compiled right away anyway)."""
-        if cfg.env.control.feedforward_iterations <= 0:
+        feedforward to learn: the programs are compiled right away anyway) or ``GAIT_MJX_PRECOMPILE=0``."""
+        if cfg.env.control.feedforward_iterations <= 0 or not enabled_by_env():
             return None
         return cls(cfg, subjects, devices)
 

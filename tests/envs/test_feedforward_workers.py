@@ -76,7 +76,8 @@ def test_a_failing_worker_names_its_subject(twin_jobs):
 def test_a_worker_that_writes_no_result_is_an_error(twin_jobs, monkeypatch):
     twin, jobs = twin_jobs
     monkeypatch.setattr(fw, "worker_command", lambda job, res: [sys.executable, "-c", "print('nothing')"])
-    with pytest.raises(fw.FeedforwardWorkerError, match="subject '2014015' failed .exit 0 but no result file"):
+    # both run at once: whichever worker is found first is named
+    with pytest.raises(fw.FeedforwardWorkerError, match=r"subject '(2014015|2014004)' failed \(exit 0 but no result file\)"):
         fw.learn_feedforward_jobs(twin, jobs, workers=2, **ILC)
 
 

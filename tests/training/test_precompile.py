@@ -83,6 +83,17 @@ def test_start_only_where_something_waits(setup):
     assert Precompile.start(no_ff, subjects) is None  # nothing runs before the trainer's own compiles
 
 
+def test_the_host_can_turn_it_off_and_a_bad_value_says_what_is_expected(setup, monkeypatch):
+    from gait_mjx.training.precompile import ENABLE_ENV, enabled_by_env
+
+    cfg, subjects, _, _ = setup
+    assert enabled_by_env({}) and enabled_by_env({ENABLE_ENV: "1"}) and not enabled_by_env({ENABLE_ENV: "0"})
+    with pytest.raises(ValueError, match="GAIT_MJX_PRECOMPILE='yes': expected 0"):
+        enabled_by_env({ENABLE_ENV: "yes"})
+    monkeypatch.setenv(ENABLE_ENV, "0")
+    assert Precompile.start(cfg, subjects) is None
+
+
 class _Lowered:
     def __init__(self, text):
         self.text, self.compiled = text, 0
