@@ -31,15 +31,21 @@ from typing import Sequence
 import numpy as np
 
 PROGRAMS = ("check", "epoch", "probe")
-ENABLE_ENV = "GAIT_MJX_PRECOMPILE"  # "0": compile in place, one program after the other (a host setting, not the config's)
+ENABLE_ENV = "GAIT_MJX_PRECOMPILE"  # "1" / "0": in the background or in place (a host setting, not the config's)
 
 
-def enabled_by_env(environ=None) -> bool:
-    """Whether ``GAIT_MJX_PRECOMPILE`` allows the background compiles: unset or "1" yes, "0" no; anything
-    else is a one-line ValueError."""
+def enabled_by_env(environ=None, cores: int | None = None) -> bool:
+    """Whether the background compiles run: ``GAIT_MJX_PRECOMPILE`` "1" yes, "0" no (anything else is a
+    one-line ValueError); unset, where the host has more than 2 usable cores. On 2 cores the ILC and the
+    compiles share them and it is slower: 86.7 s against 74.5 s to the first epochs of the cpu config with
+    no compile cache on this 2-core CPU (docs/training.md); the programs are the same either way."""
     import os
 
-    raw = (os.environ if environ is None else environ).get(ENABLE_ENV, "1").strip()
+    raw = (os.environ if environ is None else environ).get(ENABLE_ENV, "").strip()
+    if raw == "":
+        from gait_mjx.envs.feedforward_workers import usable_cores
+
+        return (usable_cores() if cores is None else cores) > 2
     if raw not in ("0", "1"):
         raise ValueError(f"environment variable {ENABLE_ENV}={raw!r}: expected 0 (compile in place) or 1 (in the background)")
     return raw == "1"
@@ -77,7 +83,7 @@ class Precompile:
     @classmethod
     def start(cls, cfg, subjects: Sequence, devices: int | None = 1) -> "Precompile | None":
         """The background compiles of this run, started; None where nothing would wait for them (no
-        feedforward to learn: the programs are compiled right away anyway) or ``GAIT_MJX_PRECOMPILE=0``."""
+        feedforward to learn: the programs are compiled right away anyway) or where ``enabled_by_env`` says no."""
         if cfg.env.control.feedforward_iterations <= 0 or not enabled_by_env():
             return None
         return cls(cfg, subjects, devices)

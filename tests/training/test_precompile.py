@@ -87,7 +87,8 @@ def test_the_host_can_turn_it_off_and_a_bad_value_says_what_is_expected(setup, m
     from gait_mjx.training.precompile import ENABLE_ENV, enabled_by_env
 
     cfg, subjects, _, _ = setup
-    assert enabled_by_env({}) and enabled_by_env({ENABLE_ENV: "1"}) and not enabled_by_env({ENABLE_ENV: "0"})
+    assert enabled_by_env({ENABLE_ENV: "1"}, cores=2) and not enabled_by_env({ENABLE_ENV: "0"}, cores=16)
+    assert enabled_by_env({}, cores=16) and not enabled_by_env({}, cores=2)  # 2 cores: the ILC needs one
     with pytest.raises(ValueError, match="GAIT_MJX_PRECOMPILE='yes': expected 0"):
         enabled_by_env({ENABLE_ENV: "yes"})
     monkeypatch.setenv(ENABLE_ENV, "0")
@@ -161,8 +162,9 @@ def test_canonical_text_forgets_how_functions_are_named_and_shared_and_nothing_e
 
 
 @pytest.mark.slow  # ~3 min on 2 cores: the run with the background compiles, and without, from scratch
-def test_a_run_with_background_compiles_takes_them_all_and_computes_the_same(setup):
+def test_a_run_with_background_compiles_takes_them_all_and_computes_the_same(setup, monkeypatch):
     cfg, subjects, _, _ = setup
+    monkeypatch.setenv("GAIT_MJX_PRECOMPILE", "1")  # off by default on 2 cores
     pre = Precompile.start(cfg, subjects)
     trainer = make_trainer(cfg, subjects, compiler=pre.compile)  # the real ILC, then the check
     ts, m = trainer.epoch(trainer.init())
