@@ -174,7 +174,6 @@ def lower_check(env, combinations, start_shape, seconds: float, transient_s: flo
     return program.lower(sys_v, state0)
 
 
-
 def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=compile_lowered) -> list[FeedforwardResult]:
     """``learnt``: ``(combination, start_state, FeedforwardResult)`` per walker. Every candidate of every result
     runs in one ``check_on_mjx`` rollout on its walker from its start; each result comes back keeping the

@@ -15,9 +15,12 @@ threads (XLA compiles without holding the GIL) while the ILC runs.
 ``compile(name, lowered)`` is the ``compiler`` the run's own objects call when they would compile: it waits
 for the background program ``name`` and hands its executable over if the run's program lowered to the same
 text up to how its private functions are named and shared (``canonical_text``; then it is the same program:
-same computation, same bits), else compiles ``lowered`` itself. So nothing
-depends on it for correctness; ``handed_over`` and ``compiled_here`` say which happened. Each placeholder
-program has its own env object (``WalkerEnv.reset_with_sys`` swaps ``env.sys`` while it traces).
+same computation, same bits), else compiles ``lowered`` itself. So nothing depends on it for correctness;
+``handed_over`` and ``compiled_here`` say which happened. Each placeholder program has its own env object
+(``WalkerEnv.reset_with_sys`` swaps ``env.sys`` while it traces).
+
+On by default where the host has more than 2 usable cores (a GPU host); off on 2, where the ILC and the
+compiles share them and it was slower; ``GAIT_MJX_PRECOMPILE=1`` / ``0`` forces it (``enabled_by_env``).
 """
 
 from __future__ import annotations
@@ -83,9 +86,12 @@ class Precompile:
     @classmethod
     def start(cls, cfg, subjects: Sequence, devices: int | None = 1) -> "Precompile | None":
         """The background compiles of this run, started; None where nothing would wait for them (no
-        feedforward to learn: the programs are compiled right away anyway) or where ``enabled_by_env`` says no."""
-        if cfg.env.control.feedforward_iterations <= 0 or not enabled_by_env():
-            return None
+        feedforward to learn: the programs are compiled right away anyway), where ``enabled_by_env`` says no,
+        and in a multi-host run."""
+        import jax
+
+        if cfg.env.control.feedforward_iterations <= 0 or not enabled_by_env() or jax.process_count() > 1:
+            return None  # (several hosts: a placeholder trainer's placement would be collective; not there)
         return cls(cfg, subjects, devices)
 
     # --- the placeholders' programs ----------------------------------------------------------------------
