@@ -39,10 +39,12 @@ def main() -> None:
     doc: dict = {"config": name, "overrides": args.set, "device": device_kind(), "cpu_count": os.cpu_count(),
                  "import_s": round(time.monotonic() - t_import, 2)}
 
-    def timed(key, fn):
+    def timed(key, fn, arrays: bool = False):
+        """Run ``fn``, record its seconds under ``key``; ``arrays``: it returns device arrays, waited for."""
         t = time.monotonic()
         out = fn()
-        jax.block_until_ready(out) if out is not None and not hasattr(out, "evaluate") else None
+        if arrays:
+            jax.block_until_ready(out)
         doc[key] = round(time.monotonic() - t, 2)
         print(f"{key}: {doc[key]} s", flush=True)
         return out
@@ -57,9 +59,9 @@ def main() -> None:
     trainer = timed("trainer_build_s", lambda: make_trainer(cfg, subjects, env=env))
     doc["epoch_compile_s"] = round(trainer.compile_epoch(), 2)  # ahead of time, from the state's shapes
     print(f"epoch_compile_s: {doc['epoch_compile_s']} s", flush=True)
-    ts = timed("init_s", lambda: trainer.init())
-    ts, _ = timed("first_epoch_s", lambda: trainer.epoch(ts))  # the compiled epoch's first run
-    ts, _ = timed("second_epoch_s", lambda: trainer.epoch(ts))  # (the epoch donates its input state)
+    ts = timed("init_s", lambda: trainer.init(), arrays=True)
+    ts, _ = timed("first_epoch_s", lambda: trainer.epoch(ts), arrays=True)  # the compiled epoch's first run
+    ts, _ = timed("second_epoch_s", lambda: trainer.epoch(ts), arrays=True)  # (the epoch donates its input state)
     probe = timed("probe_build_s", lambda: make_quality_probe(cfg, subjects, trainer))
     t = time.monotonic()
     q = probe.evaluate(ts)

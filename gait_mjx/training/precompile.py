@@ -6,7 +6,7 @@
 
 The feedforward's ILC (MuJoCo C on the host's CPUs) must finish before the training env exists, and the
 programs compiled after it would wait for it: the MJX check of the ILC's iterations, the quality probe and
-the training epoch, about 100 s of XLA compiles on a 2-core CPU (``experiments/setup_profile.py``). Each
+the training epoch, about a minute of XLA compiles on a 2-core CPU (``experiments/setup_profile.py``). Each
 takes the walkers' systems, their feedforward included, as arguments, so a *placeholder* of the run (the same
 config, subjects and mass scales with a stand-in feedforward, built in a second without ILC:
 ``placeholder_env``) has the same programs. ``start`` lowers and compiles the placeholder's in background

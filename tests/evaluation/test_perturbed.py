@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from gait_mjx.cli import main
-from gait_mjx.data.fourier import design_matrix
 from gait_mjx.envs.synthetic import synthetic_reference
 from gait_mjx.envs.walker_env import default_env_config
 from gait_mjx.evaluation import evaluate as E
@@ -17,8 +16,7 @@ from gait_mjx.evaluation.plan import EvaluationError, eval_plan, perturbed_plan
 from gait_mjx.evaluation.report import markdown
 from gait_mjx.evaluation.results import perturbed_robustness
 from gait_mjx.evaluation.rollouts import Rollout
-
-DT = 0.01
+from tests.evaluation.walks import DT, synthetic_walk
 
 
 def _m(hip, knee=None, fell=False):
@@ -112,19 +110,6 @@ def test_bad_perturbed_starts_flag_is_one_line_naming_it(tmp_path, capsys):
 # evaluate's wiring and the report, with a stand-in for run_plan (synthetic walkers, known errors)
 
 
-def _signals(subject, err_amp, lag_s=0.0, T=1500):
-    """A walker following ``subject``'s reference with an offset ``err_amp`` (and a lag): hip RMSE = err_amp."""
-    t = (np.arange(T) + 1) * DT
-    ph_ref = (t / subject.stride_time_s) % 1.0
-    ph = ((t - lag_s) / subject.stride_time_s) % 1.0
-    q_ref = design_matrix(ph_ref, subject.harmonics) @ subject.joint_coeffs.T
-    q = design_matrix(ph, subject.harmonics) @ subject.joint_coeffs.T + err_amp
-    contact = np.stack([(ph > 0.02) & (ph < 0.62), ((ph + 0.5) % 1 > 0.02) & ((ph + 0.5) % 1 < 0.62)], 1)
-    tau = 30.0 * np.sin(2 * np.pi * ph)[:, None] * np.array([1.0, 1.5, -1.0, -1.5]) + 20
-    return {"q": q, "q_ref": q_ref, "torque_nm": tau, "foot_contact": contact.astype(np.float32),
-            "forward_velocity_mps": np.full(T, subject.speed_mps), "phase": ph_ref, "done": np.zeros(T, bool)}
-
-
 BUMP = {0.95: 1.04, 1.0: 1.0, 1.05: 1.06}
 
 
@@ -145,7 +130,7 @@ def _fake_run_plan(calls):
                             continue
                         slots.append({"subject_id": s.subject_id, "subject_index": si, "mass_scale": k, "controller": ctrl,
                                       "gains_index": 0, "seed": seed, "combination": len(slots)})
-                        sigs.append(_signals(s, _amp(ctrl, k, seed, plan.reset), 0.0 if ctrl == "policy" else 0.02))
+                        sigs.append(synthetic_walk(s, _amp(ctrl, k, seed, plan.reset), 0.0 if ctrl == "policy" else 0.02))
         env = types.SimpleNamespace(combination_sys=lambda c: types.SimpleNamespace(height_coeffs=None),
                                     mj_models=[None] * len(slots), uses_feedforward=True,
                                     feedforward_coeffs={s.subject_id: np.full((4, 9), 1.5) for s in plan.subjects})

@@ -6,35 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from gait_mjx.data.fourier import design_matrix
 from gait_mjx.envs.synthetic import synthetic_reference
 from gait_mjx.evaluation import evaluate as E
 from gait_mjx.evaluation import metrics as M
 from gait_mjx.evaluation import plots
 from gait_mjx.evaluation.report import check_schema, write_report
-
-DT = 0.01
-
-
-def _record(subject, err_amp, lag_s, T=1500, fall_at=None, torque_amp=30.0):
-    """A walker that follows ``subject``'s reference with a lag and an offset: known, nonzero errors."""
-    t = (np.arange(T) + 1) * DT
-    ph_ref = (t / subject.stride_time_s) % 1.0
-    ph = ((t - lag_s) / subject.stride_time_s) % 1.0
-    q_ref = design_matrix(ph_ref, subject.harmonics) @ subject.joint_coeffs.T
-    q = design_matrix(ph, subject.harmonics) @ subject.joint_coeffs.T + err_amp
-    contact = np.stack([(ph > 0.02) & (ph < 0.62), ((ph + 0.5) % 1 > 0.02) & ((ph + 0.5) % 1 < 0.62)], 1)
-    h = E.reference_heights(subject, ph)
-    done = np.zeros(T, bool)
-    if fall_at is not None:
-        done[fall_at:] = True
-    tau = torque_amp * np.sin(2 * np.pi * ph)[:, None] * np.array([1.0, 1.5, -1.0, -1.5]) + 20
-    return {
-        "q": q, "dq": np.gradient(q, DT, axis=0), "q_ref": q_ref, "dq_ref": np.gradient(q_ref, DT, axis=0),
-        "torque_nm": tau, "foot_contact": contact.astype(np.float32), "hip_height_m": h[:, 0],
-        "ankle_heights_m": h[:, 1:], "forward_velocity_mps": np.full(T, subject.speed_mps), "phase": ph_ref,
-        "done": done,
-    }
+from tests.evaluation.walks import DT, synthetic_walk
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +21,8 @@ def results():
     recs = {}
     for s in (a, b):
         for k, bump in ((0.95, 1.04), (1.0, 1.0), (1.05, 1.06)):
-            recs[(s.subject_id, k, "policy")] = E.Record(_record(s, 0.02 * bump, 0.0), DT)
-            recs[(s.subject_id, k, "pd")] = E.Record(_record(s, 0.05 * bump, 0.02, torque_amp=40.0), DT)
+            recs[(s.subject_id, k, "policy")] = E.Record(synthetic_walk(s, 0.02 * bump, 0.0), DT)
+            recs[(s.subject_id, k, "pd")] = E.Record(synthetic_walk(s, 0.05 * bump, 0.02, torque_amp=40.0), DT)
     return E.assemble(recs, [a, b], ["a"], (0.95, 1.0, 1.05))
 
 
@@ -100,7 +77,7 @@ def test_schema_check_finds_missing_fields(results):
 
 def test_figures_are_written(results, tmp_path):
     a = synthetic_reference("a")
-    recs = {"policy": _record(a, 0.02, 0.0), "pd": _record(a, 0.05, 0.02, fall_at=900)}
+    recs = {"policy": synthetic_walk(a, 0.02, 0.0), "pd": synthetic_walk(a, 0.05, 0.02, fall_at=900)}
     kept = results["subjects"]["a"]["policy"]["cycles"]["kept_ranges_s"]
     paths = [
         plots.joint_tracking(recs, DT, tmp_path / "j.png", "a", kept),
@@ -122,9 +99,9 @@ def test_training_curve_from_metrics_jsonl(tmp_path):
 
 def test_a_walker_going_the_wrong_way_gets_a_note():
     a = synthetic_reference("a")
-    back = _record(a, 0.02, 0.0)
+    back = synthetic_walk(a, 0.02, 0.0)
     back["forward_velocity_mps"] = -back["forward_velocity_mps"]
-    recs = {("a", 1.0, "policy"): E.Record(back, DT), ("a", 1.0, "pd"): E.Record(_record(a, 0.05, 0.02), DT)}
+    recs = {("a", 1.0, "policy"): E.Record(back, DT), ("a", 1.0, "pd"): E.Record(synthetic_walk(a, 0.05, 0.02), DT)}
     res = E.assemble(recs, [a], ["a"], (1.0,))
     assert any("a / policy: walks at -1.20 m/s" in n for n in res["notes"])
     assert not any("a / pd: walks" in n for n in res["notes"])
