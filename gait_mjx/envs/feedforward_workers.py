@@ -6,7 +6,7 @@ independent, so ``learn_feedforward_jobs(twin, jobs, ...)`` runs them in up to `
 ``__main__`` guard needed in users' scripts, and no fork of a process whose JAX has started threads).
 
 A job is ``(combination, start_state)``: a combination of the twin env (a WalkerEnv with the feedforward off
-and a deterministic reset, as ``WalkerEnv._learn_feedforward`` builds it) and its unbatched env start state.
+and a deterministic reset: ``WalkerEnv.feedforward_twin()``) and its unbatched env start state.
 A worker gets the twin's very config object, the combination's subject and link-mass scale and the start state
 (NumPy, ``jax.device_get``), builds ``WalkerEnv(config, [subject], (mass_scale,))`` (its combination 0 is the
 same walker: the same MjModel, gains and limits) and runs ``learn_feedforward(env, 0, start, ...)`` on the CPU
