@@ -77,8 +77,9 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
                wall_offset_s: float = 0.0, quality=None, eval_every: int = 0, setup_s: float = 0.0) -> LoopResult:
     """Run epochs until a stopping rule, the time cap, or Ctrl-C; a checkpoint is saved in every case.
 
-    ``quality`` (a :class:`gait_mjx.training.quality.QualityProbe`): plain PD's quality once at the start and
-    the actor's every ``eval_every`` epochs, logged with the epoch's record (``quality/*``, ``quality_pd/*``,
+    ``quality`` (a :class:`gait_mjx.training.quality.QualityProbe`): the actor's quality every ``eval_every``
+    epochs and plain PD's once (from the first of those rollouts, which run PD beside the actor; at the start
+    when ``eval_every`` is 0), logged with the epoch's record (``quality/*``, ``quality_pd/*``,
     ``quality/wall_s`` when it was known, ``setup_s`` = the invocation's time before this loop); the run
     stops when the probe's target is reached. ``wall_s`` includes the evaluations."""
     meta = dict(meta or {})
@@ -92,13 +93,20 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
     last: dict = {}
     reason, finished = "", False
     pending: dict = {}  # quality keys for the next logged record
+    pd_pending = False  # plain PD's quality is still to be logged, from the first evaluation of the actor
     if quality is not None:
         import jax as _jax
 
-        q0 = quality.evaluate(ts)  # plain PD's quality (the untrained actor's is not logged); compiles the probe
-        pending = {**{k: v for k, v in q0.record.items() if k.startswith("quality_pd/")}, "quality_pd/eval_s": q0.record["quality/eval_s"],
-                   "setup_s": round(setup_s, 3), "device": getattr(_jax.devices()[0], "device_kind", "cpu")}
-        t_last = time.monotonic()  # throughput excludes the evaluation
+        pending = {"setup_s": round(setup_s, 3), "device": getattr(_jax.devices()[0], "device_kind", "cpu")}
+        if eval_every > 0:
+            # every evaluation rolls plain PD out beside the actor, so the first one in the loop gives PD's quality
+            # too: one evaluation (a sequential rollout of the probe's length) less before the first quality
+            pd_pending = True
+        else:
+            q0 = quality.evaluate(ts)  # plain PD's quality (the untrained actor's is not logged); compiles the probe
+            pending.update({**{k: v for k, v in q0.record.items() if k.startswith("quality_pd/")},
+                            "quality_pd/eval_s": q0.record["quality/eval_s"]})
+            t_last = time.monotonic()  # throughput excludes the evaluation
 
     def save(finished: bool, reason: str):
         if any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree.leaves(ts)):
@@ -134,7 +142,8 @@ def train_loop(trainer, ts, checkpointer: Checkpointer, logger: RunLogger, budge
             over_time = budget.minutes > 0 and (now - t0) >= budget.minutes * 60.0
             q = None
             if quality is not None and eval_every > 0 and epoch % eval_every == 0:
-                q = quality.evaluate(ts, pd=False)
+                q = quality.evaluate(ts, pd=pd_pending)
+                pd_pending = False
                 t_q = time.monotonic()
                 pending = {**pending, **q.record, "quality/wall_s": round(wall_offset_s + t_q - t0, 3),
                            "setup_s": round(setup_s, 3)}

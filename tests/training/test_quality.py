@@ -94,10 +94,12 @@ def test_loop_logs_pd_and_quality_and_stops_at_the_target(setup, tmp_path):
 
     class StandIn:  # the probe's summary over canned walker metrics: unreached at the 1st evaluation, reached at the 2nd
         calls = 0
+        pd_calls = 0
 
         def evaluate(self, ts, pd=True):
             self.calls += 1
-            v = 0.02 if self.calls >= 3 else 0.1
+            self.pd_calls += int(pd)
+            v = 0.02 if self.calls >= 2 else 0.1
             m = {"rmse_rad": {"hip": [v, 0.0], "knee": [v, 0.0]}, "fell": False}
             saved, probe.target = probe.target, target
             try:
@@ -113,8 +115,9 @@ def test_loop_logs_pd_and_quality_and_stops_at_the_target(setup, tmp_path):
     trainer = DDPGTrainer(PointMassEnv(), cfg, episode_length=15)
     ck = Checkpointer(tmp_path, 2, True)
     log = RunLogger(tmp_path, progress=False)
+    stand_in = StandIn()
     res = train_loop(trainer, trainer.init(), ck, log, Budget(total_env_steps=10**9), start_epoch=0, log_every=100,
-                     checkpoint_every=0, quality=StandIn(), eval_every=2, setup_s=1.5)
+                     checkpoint_every=0, quality=stand_in, eval_every=2, setup_s=1.5)
     log.close()
     ck.close()
     rows = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
@@ -123,6 +126,21 @@ def test_loop_logs_pd_and_quality_and_stops_at_the_target(setup, tmp_path):
     assert rows[0]["quality_pd/hip_rmse_rad"] == 0.1 and rows[0]["quality/hip_rmse_rad"] == 0.1
     assert rows[0]["quality/reached"] == 0.0 and "device" in rows[0]
     assert rows[1]["quality/reached"] == 1.0 and rows[1]["setup_s"] == 1.5 and rows[1]["quality/wall_s"] >= rows[1]["wall_s"]
+    # plain PD comes from the first evaluation's rollout (PD runs beside the actor): no evaluation before the loop
+    assert (stand_in.calls, stand_in.pd_calls) == (2, 1) and "quality_pd/hip_rmse_rad" not in rows[1]
+
+    # without evaluations in the loop, plain PD's quality is evaluated once at the start and logged first
+    once = StandIn()
+    (tmp_path / "once").mkdir()
+    log = RunLogger(tmp_path / "once", progress=False)
+    ck = Checkpointer(tmp_path / "once", 2, True)
+    train_loop(trainer, trainer.init(), ck, log, Budget(total_env_steps=2 * 4 * 5), start_epoch=0, log_every=1,
+               checkpoint_every=0, quality=once, eval_every=0)
+    log.close()
+    ck.close()
+    rows = [json.loads(x) for x in (tmp_path / "once" / "metrics.jsonl").read_text().splitlines()]
+    assert (once.calls, once.pd_calls) == (1, 1) and rows[0]["quality_pd/hip_rmse_rad"] == 0.1
+    assert "quality/hip_rmse_rad" not in rows[0] and "quality_pd/hip_rmse_rad" not in rows[1]
 
 
 def test_bad_quality_settings_are_one_line_errors():
