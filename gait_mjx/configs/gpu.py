@@ -1,4 +1,4 @@
-"""Thousands of walkers on one GPU: the method's networks and discount, batched data collection.
+"""Thousands of walkers on one GPU: the method's networks, batched data collection.
 
 4096 walkers over the 5 default subjects (x3 link-mass scales, +-5 %), 50 agent steps per epoch
 (204,800 transitions), replay of 2e6 transitions (~0.6 GB float32 with obs 34 + next obs 34), mini-batches of
@@ -9,7 +9,8 @@ update, so K=8 adds a third to the step (7.7 ms: 529 k env steps/s, 1.03 k updat
 measured 538 k and 1.05 k); other K were not yet compared for learning speed per second. Larger
 learning rates than the paper's (3e-4 / 1e-3) go with the larger batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
 (DDPGConfig.episode_window: one per walker); max_episodes is raised since 10,000 episodes over all walkers
-would stop after ~2.5 episodes per walker.
+would stop after ~2.5 episodes per walker. Discount 0.95 as in the cpu config (docs/training.md; not yet
+measured on a GPU).
 
 Measured on one H200 (experiments/results/train_gpu_nvidia-h200.json): 526 k env steps/s, 1027 updates/s;
 the rule was not reached in 15 min (444 M env steps; the statistic peaked at 181) because two of the five
@@ -40,7 +41,7 @@ def config() -> TrainConfig:
     return dataclasses.replace(
         base,
         ddpg=DDPGConfig(
-            actor_hidden=(256, 128), critic_hidden=(256, 128), actor_lr=3e-4, critic_lr=1e-3, discount=0.99,
+            actor_hidden=(256, 128), critic_hidden=(256, 128), actor_lr=3e-4, critic_lr=1e-3, discount=0.95,
             tau=5e-3, batch_size=4096, grad_clip_norm=1.0, buffer_size=2_000_000,
             num_envs=4096, steps_per_epoch=50, updates_per_step=8, learning_starts=100_000,
             normalize_observations=True, noise=NoiseConfig(kind="gaussian", sigma=0.1),
