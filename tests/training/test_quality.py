@@ -159,7 +159,9 @@ def test_per_subject_probe_evaluates_each_training_on_its_own_subject(setup):
 
     cfg, subjects, nets, params, stats, probe, ts = setup
     last = sorted(params["params"])[-1]
-    flip = {"params": {**params["params"], last: jax.tree.map(lambda x: -x, params["params"][last])}}  # the opposite residual
+    # a saturated constant residual (+1 on every joint): unlike the small random actor's sign flip, it changes the gait
+    flip = {"params": {**params["params"], last: {"kernel": jnp.zeros_like(params["params"][last]["kernel"]),
+                                                  "bias": jnp.full_like(params["params"][last]["bias"], 3.0)}}}
     both = jax.tree.map(lambda a, b: jnp.stack([a, b]), params, flip)
     TS = type(ts)
     ps = QualityProbe(probe.env, nets.actor_apply, 2, [[0], [1]], True, n_steps=STEPS, cycles=CYCLES, pooled=True)
@@ -172,8 +174,11 @@ def test_per_subject_probe_evaluates_each_training_on_its_own_subject(setup):
         for j in ("hip", "knee"):
             np.testing.assert_array_equal(q.record[f"quality_pd/{sid}/{j}_rmse_rad"], ref.record[f"quality_pd/{sid}/{j}_rmse_rad"])
             np.testing.assert_allclose(q.record[f"quality/{sid}/{j}_rmse_rad"], ref.record[f"quality/{sid}/{j}_rmse_rad"], rtol=1e-2)
-    # the two actors do differ on synB, so the routing is what the comparison checks
-    assert abs(a.record["quality/synB/hip_rmse_rad"] - b.record["quality/synB/hip_rmse_rad"]) > 0.02 * b.record["quality/synB/hip_rmse_rad"]
+    # the two actors differ on both subjects by more than twice the comparison's 1 % (on some joint), so the
+    # comparison above checks the routing: with the trainings swapped it would fail
+    for sid in ("synA", "synB"):
+        change = max(abs(a.record[f"quality/{sid}/{j}_rmse_rad"] / b.record[f"quality/{sid}/{j}_rmse_rad"] - 1) for j in ("hip", "knee"))
+        assert change > 0.02, (sid, change)
     # pooled: the headline is the mean over the trainings' subjects, no per-training lists
     np.testing.assert_allclose(q.record["quality/hip_rmse_rad"],
                                np.mean([q.record["quality/synA/hip_rmse_rad"], q.record["quality/synB/hip_rmse_rad"]]))
