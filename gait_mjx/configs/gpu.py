@@ -9,8 +9,9 @@ update, so K=8 adds a third to the step (7.7 ms: 529 k env steps/s, 1.03 k updat
 measured 538 k and 1.05 k); other K were not yet compared for learning speed per second. Larger
 learning rates than the paper's (3e-4 / 1e-3) go with the larger batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
 (DDPGConfig.episode_window: one per walker); max_episodes is raised since 10,000 episodes over all walkers
-would stop after ~2.5 episodes per walker. Discount 0.95 as in the cpu config (docs/training.md; not yet
-measured on a GPU).
+would stop after ~2.5 episodes per walker. Discount 0.95 as in the cpu config (docs/training.md); on one H200
+a 3-minute run of this config reached 0.0055 / 0.0050 rad in `gait-mjx eval`
+(experiments/results/eval_gpu_h200_final/report.md).
 
 Measured on one H200 (experiments/results/train_gpu_nvidia-h200.json): 526 k env steps/s, 1027 updates/s;
 the rule was not reached in 15 min (444 M env steps; the statistic peaked at 181) because two of the five
