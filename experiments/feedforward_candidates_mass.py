@@ -72,7 +72,7 @@ def main(argv=None) -> int:
             print(f"  iteration {k}: " + "  ".join(f"x{r['mass_scale']:g} {r['hip_rmse_rad']:.4f} / {r['knee_rmse_rad']:.4f}" for r in line))
     doc = {"config": name, "overrides": list(args.set), "check_s": ctl.feedforward_check_s, "transient_s": ctl.feedforward_transient_s,
            "rollout_s": time.monotonic() - t0, "rows": rows, "kept_change_pct": kept_change}
-    print("wrote", write_results(doc, args.out, "feedforward_candidates_mass", device_kind()))
+    write_results(doc, args.out, "feedforward_candidates_mass", device_kind())  # prints where
     return 0
 
 

@@ -34,6 +34,5 @@ def test_every_candidate_at_every_mass_scale_and_the_kept_one_agrees_with_the_en
     assert kept[0]["iteration"] == res.best_iteration
     nominal = sorted((r for r in rows if r["mass_scale"] == 1.0), key=lambda r: r["iteration"])
     np.testing.assert_allclose([[r["hip_rmse_rad"], r["knee_rmse_rad"]] for r in nominal], res.check_rmse_rad, rtol=1e-3)
-    change = doc["kept_change_pct"]["2014019"]["x0.95"]["hip"]
-    k95 = next(r for r in kept if r["mass_scale"] == 0.95)
-    assert change == pytest.approx(100 * (k95["hip_rmse_rad"] / kept[[r["mass_scale"] for r in kept].index(1.0)]["hip_rmse_rad"] - 1))
+    k95, k1 = (next(r for r in kept if r["mass_scale"] == m) for m in (0.95, 1.0))
+    assert doc["kept_change_pct"]["2014019"]["x0.95"]["hip"] == pytest.approx(100 * (k95["hip_rmse_rad"] / k1["hip_rmse_rad"] - 1))
