@@ -61,6 +61,10 @@ class ControlConfig:
     # > 0: every ILC iteration's feedforward is also run this many seconds on the MJX walker itself (one
     # batched rollout, scored after feedforward_transient_s) and the best there is kept; 0 = the C twin's best
     feedforward_check_s: float = 0.0
+    # > 0: the feedforward also adapts online, per physics step, by feedback-error learning on the PD torque
+    # (gait_mjx.control.adaptation): this fraction of the way to the PD torque's Fourier fit per stride,
+    # from the ILC's feedforward at every reset; 0 = the ILC's feedforward held fixed
+    feedforward_adapt_per_cycle: float = 0.0
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
@@ -76,6 +80,12 @@ class ControlConfig:
             raise ControlConfigError(
                 f"control.feedforward_check_s = {self.feedforward_check_s!r}: expected 0 (off) or "
                 f"feedforward_transient_s ({self.feedforward_transient_s!r}) < check <= 60 s")
+        if not (0 <= self.feedforward_adapt_per_cycle <= 1):
+            raise ControlConfigError(
+                f"control.feedforward_adapt_per_cycle = {self.feedforward_adapt_per_cycle!r}: expected 0 (off) .. 1 per stride")
+        if self.feedforward_adapt_per_cycle > 0 and self.feedforward_iterations == 0:
+            raise ControlConfigError(
+                "control.feedforward_adapt_per_cycle > 0 adapts the ILC's feedforward: set control.feedforward_iterations > 0")
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

@@ -9,7 +9,8 @@ the env's control law in NumPy (the NumPy twins of ``gait_mjx.control.pd``, ``ga
 * ``step_torque(tau)`` advances one physics step with the actuator torques ``tau`` (N*m);
 * ``torque(phase, action)`` is the env's law at the current state;
 * ``control_step(action)`` advances one control step exactly as ``WalkerEnv.step`` does (PD on the
-  reference at each physics sub-step, + residual_scale * action, clipped), returning the last torque;
+  reference at each physics sub-step, + residual_scale * action, clipped; the feedforward adapting online
+  when the env's does), returning the last torque;
 * ``rollout_torques(tau[T, n_act])`` open-loop physics steps, returning qpos/qvel after each step.
 
 ``mjx_rollout_torques(env, state, taus)`` is the MJX counterpart (one jitted scan), used by the
@@ -26,6 +27,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval_np
 from gait_mjx.envs.walker_env import WalkerEnv
@@ -47,10 +49,19 @@ class CWalker:
         self._kp, self._kd, self._lim = (np.asarray(x, np.float64) for x in (self._sys.kp, self._sys.kd, self._sys.torque_limit_nm))
         self._ff = np.asarray(self._sys.ff_coeffs, np.float64) if env.uses_feedforward else None
         self.phase = 0.0
+        # the online adaptation's step per physics step (0: the feedforward held fixed; gait_mjx.control.adaptation)
+        self._adapt_step = (adapt_step_size(env.config.control.feedforward_adapt_per_cycle, env.physics_dt, self.stride_time_s)
+                            if env.uses_feedforward_adaptation else 0.0)
 
     def set_feedforward(self, coeffs: np.ndarray | None) -> None:
-        """Use feedforward Fourier coefficients ``coeffs`` [n_act, 2H+1] (N*m) in the law (None = none)."""
+        """Use feedforward Fourier coefficients ``coeffs`` [n_act, 2H+1] (N*m) in the law (None = none); with the
+        env's online adaptation on, they are where it starts."""
         self._ff = None if coeffs is None else np.asarray(coeffs, np.float64)
+
+    @property
+    def feedforward(self) -> np.ndarray | None:
+        """The feedforward coefficients in force [n_act, 2H+1] (N*m; adapted so far, if the env adapts), or None."""
+        return None if self._ff is None else self._ff.copy()
 
     def reference_q(self) -> np.ndarray:
         """Reference angles [7] (JOINTS order, rad) at the current phase."""
@@ -65,6 +76,8 @@ class CWalker:
         self.data.xfrc_applied[:] = np.asarray(d.xfrc_applied, np.float64)
         self.data.time = float(d.time)
         self.phase = float(state.info["phase"])
+        if "ff_adapt" in state.info and self._ff is not None:
+            self._ff = np.asarray(state.info["ff_adapt"], np.float64)
         mujoco.mj_forward(self.model, self.data)
 
     def apply_rig(self) -> None:
@@ -82,17 +95,22 @@ class CWalker:
 
     def torque(self, phase: float, action: np.ndarray) -> np.ndarray:
         """The env's control law (``WalkerEnv._torque``) in NumPy at the current state, reference ``phase``."""
+        return self._torque(phase, action)[0]
+
+    def _torque(self, phase: float, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(applied torque, its PD part), as ``WalkerEnv._torque``."""
         L, m, d = self.env.layout, self.model, self.data
         q, dq = fourier_eval_np(self._coeffs, phase)
         dq = dq / self.stride_time_s
-        pd = pd_torque(d.qpos[L.act_qpos], d.qvel[L.act_qpos], q[L.act_ref], dq[L.act_ref], self._kp, self._kd)
+        fb = pd_torque(d.qpos[L.act_qpos], d.qvel[L.act_qpos], q[L.act_ref], dq[L.act_ref], self._kp, self._kd)
+        pd = fb
         if self._ff is not None:
             pd = pd + fourier_eval_np(self._ff, phase)[0]
         grav = None
         if self.env.config.control.gravity_compensation:
             b, j = L.act_body, L.act_joint
             grav = leg_gravity_torque(d.subtree_com[b], m.body_subtreemass[b], d.xanchor[j], d.xaxis[j], m.opt.gravity, xp=np)
-        return compose_torque(pd, action, self.env.config.control.residual_scale_nm, self._lim, grav, xp=np)
+        return compose_torque(pd, action, self.env.config.control.residual_scale_nm, self._lim, grav, xp=np), fb
 
     def control_step(self, action: np.ndarray, on_physics_step: Callable[[], None] | None = None) -> np.ndarray:
         """One control step of the env's law (PD at each physics sub-step unless configured otherwise).
@@ -102,11 +120,14 @@ class CWalker:
         env = self.env
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         rate = 1.0 / self.stride_time_s
-        tau = self.torque(self.phase, action)
+        tau, fb = self._torque(self.phase, action)
         for j in range(env.substeps):
+            ph = (self.phase + j * env.physics_dt * rate) % 1.0
             if env.config.control.pd_at_physics_rate:
-                tau = self.torque((self.phase + j * env.physics_dt * rate) % 1.0, action)
+                tau, fb = self._torque(ph, action)
             self.step_torque(tau)
+            if self._adapt_step and self._ff is not None:
+                self._ff = adapt_feedforward(self._ff, fb, ph, self._adapt_step, xp=np)
             if on_physics_step is not None:
                 on_physics_step()
         self.phase = (self.phase + env.dt * rate) % 1.0

@@ -94,6 +94,7 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval, fourier_eval_np
 from gait_mjx.data.reference import GaitReference, ReferenceError, SubjectReference, reference_state
@@ -171,7 +172,7 @@ class WalkerEnv(Env):
                  feedforward: Mapping[str, np.ndarray] | None = None, compiler: Callable | None = None):
         """``feedforward``: {subject_id: coeffs [n_act, 2H+1] N*m} already learnt for this config (another env's
         ``feedforward_coeffs``, e.g. the training env's for the quality probe); subjects not in it are learnt.
-        ``compiler(name, lowered)``: compiles the MJX check of the ILC's iterations (default: here and now,
+        ``compiler(name, lower, key)``: compiles the MJX check of the ILC's iterations (default: here and now,
         ``feedforward.compile_lowered``; ``gait_mjx.training.precompile`` hands over one compiled meanwhile)."""
         config.validate()
         if not subjects:
@@ -246,6 +247,18 @@ class WalkerEnv(Env):
         return self.config.control.feedforward_iterations > 0
 
     @property
+    def program_key(self) -> tuple:
+        """What this env's traced programs depend on besides their arguments (``gait_mjx.program_key``): the
+        config, the subjects and the mass scales. Everything learnt or measured per walker (the feedforward,
+        the reference, the scales) is in its ``WalkerSys``, an argument of the programs, not a constant."""
+        return ("WalkerEnv", repr(self.config), tuple(s.subject_id for s in self.subjects), self.mass_scales)
+
+    @property
+    def uses_feedforward_adaptation(self) -> bool:
+        """Whether the feedforward adapts online (``control.feedforward_adapt_per_cycle`` > 0; state.info["ff_adapt"])."""
+        return self.uses_feedforward and self.config.control.feedforward_adapt_per_cycle > 0
+
+    @property
     def feedforward_coeffs(self) -> dict[str, np.ndarray]:
         """{subject_id: the feedforward coefficients [n_act, 2H+1] N*m of its walkers} (zeros without one)."""
         out = {}
@@ -263,7 +276,7 @@ class WalkerEnv(Env):
         phase-0 reset, the same subjects and mass scales."""
         cfg = self.config
         plain = dataclasses.replace(
-            cfg, control=dataclasses.replace(cfg.control, feedforward_iterations=0),
+            cfg, control=dataclasses.replace(cfg.control, feedforward_iterations=0, feedforward_adapt_per_cycle=0.0),
             reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
         return WalkerEnv(plain, self.subjects, self.mass_scales)
 
@@ -507,15 +520,19 @@ class WalkerEnv(Env):
         return d
 
     # ------------------------------------------------------------------ helpers
-    def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array) -> jax.Array:
-        """The control law (gait_mjx.control.pd; its NumPy twin runs in gait_mjx.envs.mujoco_c.CWalker.torque)."""
+    def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array,
+                ff_adapt: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+        """The control law (gait_mjx.control.pd; its NumPy twin runs in gait_mjx.envs.mujoco_c.CWalker.torque):
+        (applied torque, the PD part alone). ``ff_adapt``: the online adaptation's feedforward coefficients
+        (``state.info["ff_adapt"]``) in place of ``sys.ff_coeffs``."""
         L = self.layout
         rs = reference_state(sys.ref, phase)
         q = d.qpos[L.act_qpos]
         dq = d.qvel[L.act_qpos]
-        pd = pd_torque(q, dq, rs.q[L.act_ref], rs.dq[L.act_ref], sys.kp, sys.kd)
+        fb = pd_torque(q, dq, rs.q[L.act_ref], rs.dq[L.act_ref], sys.kp, sys.kd)
+        pd = fb
         if self.uses_feedforward:
-            pd = pd + fourier_eval(sys.ff_coeffs, phase)[0]
+            pd = pd + fourier_eval(sys.ff_coeffs if ff_adapt is None else ff_adapt, phase)[0]
         grav = None
         if self.config.control.gravity_compensation:
             m = sys.model
@@ -523,7 +540,7 @@ class WalkerEnv(Env):
                 d.subtree_com[L.act_body], m.body_subtreemass[L.act_body],
                 d.xanchor[L.act_joint], d.xaxis[L.act_joint], m.opt.gravity,
             )
-        return compose_torque(pd, action, self.config.control.residual_scale_nm, sys.torque_limit_nm, grav)
+        return compose_torque(pd, action, self.config.control.residual_scale_nm, sys.torque_limit_nm, grav), fb
 
     def _foot_contact(self, d: mjx.Data) -> jax.Array:
         z = d.site_xpos[self.layout.contact_sites, 2] - self._radius
@@ -609,6 +626,8 @@ class WalkerEnv(Env):
             "mass_scale": sys.mass_scale,
             "rng": rng,
         }
+        if self.uses_feedforward_adaptation:  # the online adaptation starts from the ILC's feedforward
+            info["ff_adapt"] = sys.ff_coeffs.astype(jnp.float32)
         metrics = {f"reward/{t}": jnp.zeros((), jnp.float32) for t in R.TERMS}
         zero = jnp.zeros((), jnp.float32)
         return State(pipeline_state=d, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
@@ -621,21 +640,26 @@ class WalkerEnv(Env):
         phase0 = state.info["phase"]
         rate = 1.0 / sys.ref.stride_time_s
         d0 = state.pipeline_state
-        tau_hold = self._torque(sys, d0, phase0, action)
+        adapting = self.uses_feedforward_adaptation
+        ff0 = state.info["ff_adapt"] if adapting else None
+        step_size = adapt_step_size(cfg.control.feedforward_adapt_per_cycle, self._phys_dt, sys.ref.stride_time_s)
+        tau_hold, fb_hold = self._torque(sys, d0, phase0, action, ff0)
 
         def substep(carry, j):
-            d, tau_sq = carry
+            d, tau_sq, ff = carry
+            ph = jnp.mod(phase0 + j * self._phys_dt * rate, 1.0)
             if cfg.control.pd_at_physics_rate:
-                ph = jnp.mod(phase0 + j * self._phys_dt * rate, 1.0)
-                tau = self._torque(sys, d, ph, action)
+                tau, fb = self._torque(sys, d, ph, action, ff)
             else:
-                tau = tau_hold
+                tau, fb = tau_hold, fb_hold
             d = self.apply_rig(sys, d)
             d = mjx.step(m, d.replace(ctrl=tau))
-            return (d, tau_sq + jnp.square(tau)), tau
+            if adapting:  # feedback-error learning on this physics step's PD torque (gait_mjx.control.adaptation)
+                ff = adapt_feedforward(ff, fb, ph, step_size)
+            return (d, tau_sq + jnp.square(tau), ff), tau
 
-        (d, tau_sq), taus = jax.lax.scan(
-            substep, (d0, jnp.zeros(self._n_act, jnp.float32)), jnp.arange(self._substeps, dtype=jnp.float32)
+        (d, tau_sq, ff_new), taus = jax.lax.scan(
+            substep, (d0, jnp.zeros(self._n_act, jnp.float32), ff0), jnp.arange(self._substeps, dtype=jnp.float32)
         )
         tau_last = taus[-1]
         phase = jnp.mod(phase0 + self._dt * rate, 1.0).astype(jnp.float32)
@@ -671,6 +695,8 @@ class WalkerEnv(Env):
             carriage_force=jnp.asarray(self.carriage_force(sys, d.qpos, d.qvel, d.time), jnp.float32),
             q_ref=rs.q.astype(jnp.float32), dq_ref=rs.dq.astype(jnp.float32),
         )
+        if adapting:
+            info.update(ff_adapt=jnp.where(jnp.all(jnp.isfinite(ff_new)), ff_new, ff0))
         return state.replace(pipeline_state=d, obs=obs, reward=reward.astype(jnp.float32), done=done, metrics=metrics, info=info)
 
 
