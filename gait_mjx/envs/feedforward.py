@@ -126,11 +126,20 @@ def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float)
     return _check_program(env, axes, len(combinations), steps, skip), sys_v, steps, skip
 
 
-def compile_lowered(name: str, lowered):
-    """The default ``compiler``: compile ``lowered`` (a ``jax.stages.Lowered``) here and now. A ``compiler``
-    (name, lowered) -> compiled executable may instead hand over one compiled before
-    (``gait_mjx.training.precompile.Precompile.compile``)."""
-    return lowered.compile()
+def check_key(env, combinations, seconds: float, transient_s: float, sys_v, state0) -> tuple:
+    """The ``gait_mjx.program_key`` of ``check_on_mjx``'s program for these slots and arguments."""
+    from gait_mjx.program_key import program_key
+
+    steps, skip = int(round(seconds / env.dt)), int(round(transient_s / env.dt))
+    return program_key(("check_on_mjx", env.program_key, tuple(int(c) for c in combinations), steps, skip), sys_v, state0)
+
+
+def compile_lowered(name: str, lowered, key=None):
+    """The default ``compiler``: compile ``lowered`` (a ``jax.stages.Lowered``, or a function of no arguments
+    that lowers it) here and now. A ``compiler(name, lowered, key)`` -> compiled executable may instead hand
+    over one compiled before (``gait_mjx.training.precompile.Precompile.compile``): ``key``
+    (``gait_mjx.program_key``) names the program without lowering it."""
+    return (lowered() if callable(lowered) else lowered).compile()
 
 
 def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float,
@@ -147,7 +156,8 @@ def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, 
 
     program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s)
     state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
-    fell, sq = jax.device_get(compiler("check", program.lower(sys_v, state0))(sys_v, state0))
+    key = check_key(env, combinations, seconds, transient_s, sys_v, state0)
+    fell, sq = jax.device_get(compiler("check", lambda: program.lower(sys_v, state0), key)(sys_v, state0))
     rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
     out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
     out[np.asarray(fell)] = np.inf
@@ -159,6 +169,11 @@ def lower_check(env, combinations, start_shape, seconds: float, transient_s: flo
     shapes ``start_shape`` (unbatched, ``jax.eval_shape`` of the twin's reset) and a zero feedforward (it is an
     argument), or for the given ``starts`` and ``coeffs`` as ``check_on_mjx`` lowers it. The first is the
     second's program before the ILC has run (``gait_mjx.training.precompile``)."""
+    return lower_check_keyed(env, combinations, start_shape, seconds, transient_s, starts, coeffs)[0]
+
+
+def lower_check_keyed(env, combinations, start_shape, seconds: float, transient_s: float, starts=None, coeffs=None):
+    """``(lower_check(...), check_key(...))``: the lowered program and its ``gait_mjx.program_key``."""
     import jax
     import jax.numpy as jnp
 
@@ -167,11 +182,12 @@ def lower_check(env, combinations, start_shape, seconds: float, transient_s: flo
         coeffs = np.zeros((n, env.action_size, 2 * env.config.control.feedforward_harmonics + 1))
     program, sys_v, _, _ = _check_inputs(env, combinations, coeffs, seconds, transient_s)
     if starts is not None:
-        return program.lower(sys_v, jax.tree.map(lambda *x: jnp.stack(x), *starts))
-    # the real starts are a jitted reset's outputs, committed to the default device: a different signature otherwise
-    placed = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    state0 = jax.tree.map(lambda x: jax.ShapeDtypeStruct((n,) + tuple(x.shape), x.dtype, sharding=placed), start_shape)
-    return program.lower(sys_v, state0)
+        state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+    else:
+        # the real starts are a jitted reset's outputs, committed to the default device: a different signature otherwise
+        placed = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        state0 = jax.tree.map(lambda x: jax.ShapeDtypeStruct((n,) + tuple(x.shape), x.dtype, sharding=placed), start_shape)
+    return program.lower(sys_v, state0), check_key(env, combinations, seconds, transient_s, sys_v, state0)
 
 
 def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=compile_lowered) -> list[FeedforwardResult]:

@@ -12,11 +12,14 @@ config, subjects and mass scales with a stand-in feedforward, built in a second 
 ``placeholder_env``) has the same programs. ``start`` lowers and compiles the placeholder's in background
 threads (XLA compiles without holding the GIL) while the ILC runs.
 
-``compile(name, lowered)`` is the ``compiler`` the run's own objects call when they would compile: it waits
-for the background program ``name`` and hands its executable over if the run's program lowered to the same
-text up to how its private functions are named and shared (``canonical_text``; then it is the same program:
-same computation, same bits), else compiles ``lowered`` itself. So nothing depends on it for correctness;
-``handed_over`` and ``compiled_here`` say which happened. Each placeholder program has its own env object
+``compile(name, lowered, key)`` is the ``compiler`` the run's own objects call when they would compile: it
+waits for the background program ``name`` and hands its executable over if the run's program is the same,
+else compiles the run's own. The same: its ``key`` (``gait_mjx.program_key``: the builder's static inputs
+and the arguments' types) equals the background one's, and then the run does not lower its program at all
+(seconds of tracing each, on the critical path: ``experiments/setup_profile.py``); or, without a key or with
+another, its lowering has the same text up to how its private functions are named and shared
+(``canonical_text``: the same computation, the same bits). ``handed_over``, ``by_key`` and ``compiled_here``
+say which happened. Each placeholder program has its own env object
 (``WalkerEnv.reset_with_sys`` swaps ``env.sys`` while it traces).
 
 On by default where the host has more than 2 usable cores (a GPU host); off on 2, where the ILC and the
@@ -78,6 +81,12 @@ class Precompile:
         self._done: dict[str, tuple[str, object]] = {}  # program -> (lowered text, compiled executable)
         self._cfg, self._subjects, self._devices = cfg, list(subjects), devices
         self._threads: dict[str, threading.Thread] = {}
+        self._t0 = time.monotonic()
+        self.started_at_s: dict[str, float] = {}  # program -> when its thread began (s after this object was made)
+        self.lower_s: dict[str, float] = {}  # program -> seconds its lowering (Python tracing) took there
+        self.ready_at_s: dict[str, float] = {}  # program -> when its executable was ready (s after this object was made)
+        self.waited_s: dict[str, float] = {}  # program -> seconds the run waited for it in ``compile``
+        self.by_key: list[str] = []  # programs handed over by their key alone (the run did not lower its own)
         self._probe_started = threading.Event()  # set once the epoch's thread has started the probe's (or will not)
         if cfg.env.control.feedforward_check_s > 0:
             self._threads["check"] = self._thread("check", self._lower_check)
@@ -99,14 +108,14 @@ class Precompile:
     def _lower_check(self):
         import jax
 
-        from gait_mjx.envs.feedforward import lower_check
+        from gait_mjx.envs.feedforward import lower_check_keyed
 
         env = placeholder_env(self._cfg, self._subjects)
         twin = env.feedforward_twin()
         combos = env.feedforward_check_combinations(range(len(self._subjects)))
         start = jax.eval_shape(twin.reset_with_sys, twin.combination_sys(combos[0]), jax.random.PRNGKey(0))
         c = self._cfg.env.control
-        return lower_check(env, combos, start, c.feedforward_check_s, c.feedforward_transient_s)
+        return lower_check_keyed(env, combos, start, c.feedforward_check_s, c.feedforward_transient_s)
 
     def _lower_training(self):
         from gait_mjx.training.quality import make_quality_probe
@@ -117,21 +126,30 @@ class Precompile:
                                    devices=self._devices)
             if self._cfg.run.eval_every_epochs > 0:  # the probe's program beside the epoch's, in a third thread
                 abstract = trainer.abstract_state()
-                self._threads["probe"] = self._thread("probe", lambda: make_quality_probe(
-                    self._cfg, self._subjects, trainer).lower(abstract.actor_params, abstract.normalizer))
+
+                def probe():
+                    p = make_quality_probe(self._cfg, self._subjects, trainer)
+                    return p.lower(abstract.actor_params, abstract.normalizer), p.key(abstract.actor_params, abstract.normalizer)
+
+                self._threads["probe"] = self._thread("probe", probe)
         finally:
             self._probe_started.set()
-        return trainer.lower_epoch()
+        return trainer.lower_epoch(), trainer.epoch_key()
 
     def _thread(self, name: str, lower) -> threading.Thread:
+        """``lower() -> (lowered, key)`` and its compile in a background thread."""
         def run():
             t = time.monotonic()
+            self.started_at_s[name] = round(t - self._t0, 2)
             try:
-                lowered = lower()
-                self._done[name] = (canonical_text(lowered), lowered.compile())
+                lowered, key = lower()
+                t_low = time.monotonic()
+                self.lower_s[name] = round(t_low - t, 2)
+                self._done[name] = (key, canonical_text(lowered), lowered.compile())
             except Exception as e:  # the run compiles this program itself then; errors says why
                 self.errors[name] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
             self.timing_s[name] = round(time.monotonic() - t, 2)
+            self.ready_at_s[name] = round(time.monotonic() - self._t0, 2)
 
         th = threading.Thread(target=run, name=f"gait-mjx precompile {name}", daemon=True)
         th.start()
@@ -139,23 +157,35 @@ class Precompile:
 
     # --- the run's side ------------------------------------------------------------------------------------
 
-    def compile(self, name: str, lowered):
-        """The executable of the run's program ``lowered`` (``jax.stages.Lowered``) named ``name``: the
-        background one once it is compiled, if it is the same program (``canonical_text``), else
-        ``lowered.compile()``. Each background program is handed over once."""
+    def compile(self, name: str, lowered, key=None):
+        """The executable of the run's program named ``name``: the background one once it is compiled, if it
+        is the same program, else the run's own compiled here. Each background program is handed over once.
+
+        ``lowered``: the run's ``jax.stages.Lowered``, or a function of no arguments that lowers it (called
+        only when needed). The same program: the run's ``key`` (``gait_mjx.program_key``) equals the
+        background one's, then the run's program is not even lowered; else (no key, or another) the run's
+        lowering has the background one's text (``canonical_text``)."""
+        t = time.monotonic()
         if name == "probe":
             self._probe_started.wait()  # the probe's thread is started by the epoch's
         th = self._threads.get(name)
         if th is not None:
             th.join()
+        self.waited_s[name] = round(time.monotonic() - t, 2)
         done = self._done.pop(name, None)
-        text = canonical_text(lowered)
-        if done is not None and done[0] == text:
+        if done is not None and key is not None and done[0] == key:
             self.handed_over.append(name)
-            return done[1]
+            self.by_key.append(name)
+            return done[2]
+        if callable(lowered):
+            lowered = lowered()
+        text = canonical_text(lowered)
+        if done is not None and done[1] == text:
+            self.handed_over.append(name)
+            return done[2]
         self.compiled_here.append(name)
         if done is not None:
-            self.differences[name] = _first_difference(done[0], text)
+            self.differences[name] = _first_difference(done[1], text)
         return lowered.compile()
 
     def wait(self) -> dict[str, float]:
@@ -170,9 +200,13 @@ class Precompile:
         parts = []
         for k in PROGRAMS:
             if k in self.timing_s:
-                how = ("handed over" if k in self.handed_over else "compiled again here" if k in self.compiled_here
-                       else "not used yet")
-                parts.append(f"{k} {self.timing_s[k]:.1f} s ({how})")
+                how = ("handed over" + (" by key" if k in self.by_key else "") if k in self.handed_over
+                       else "compiled again here" if k in self.compiled_here else "not used yet")
+                when = ""
+                if k in self.ready_at_s:
+                    when = (f", lowered {self.lower_s.get(k, float('nan')):.1f} s, ready {self.ready_at_s[k]:.1f} s after the start"
+                            + (f", waited for {self.waited_s[k]:.1f} s" if k in self.waited_s else ""))
+                parts.append(f"{k} {self.timing_s[k]:.1f} s ({how}{when})")
         errs = "".join(f"; {k} failed in the background ({e})" for k, e in self.errors.items())
         errs += "".join(f"; {k} differed: {d}" for k, d in self.differences.items())
         return "compiled while the feedforward was learnt: " + ", ".join(parts) + errs

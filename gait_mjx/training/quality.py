@@ -92,12 +92,15 @@ class QualityProbe:
     def __init__(self, env, actor_apply: Callable, num_trainings: int, training_subjects: Sequence[Sequence[int]],
                  normalize_observations: bool = True, n_steps: int | None = None, cycles: CycleConfig = CycleConfig(),
                  target: QualityTarget = QualityTarget(), pooled: bool = False, batched: bool | None = None,
-                 device=None):
+                 device=None, program_key=None):
         """``env``: a WalkerEnv built with ``eval_env_config`` and mass scales (1.0,) (``make_quality_probe``);
         ``actor_apply(norm, params, obs)``; ``training_subjects[t]``: subject indices training t is
         evaluated on (the same count for every training); ``batched``: the actor parameters have a leading
-        training axis (default: num_trainings > 1)."""
+        training axis (default: num_trainings > 1). ``program_key``: a hashable name of what the builder made
+        this probe from (``gait_mjx.program_key``; ``make_quality_probe`` gives one), or None."""
         import jax
+
+        self._program_key = program_key
         import jax.numpy as jnp
 
         from gait_mjx.evaluation.rollouts import rollout_scan, rollout_steps
@@ -183,11 +186,23 @@ class QualityProbe:
         params, stats = jax.tree.map(placed, (actor_params, normalizer))
         return self._program.lower(params, stats, self._mask, self._sys_v, self._keys)
 
+    def key(self, actor_params, normalizer):
+        """The probe program's ``gait_mjx.program_key`` for parameters of these shapes, or None without a
+        ``program_key``."""
+        if self._program_key is None:
+            return None
+        from gait_mjx.program_key import program_key
+
+        return program_key(("QualityProbe", self._program_key, self.n_steps), actor_params, normalizer, self._mask,
+                           self._sys_v, self._keys)
+
     def compile(self, actor_params, normalizer, compiler: Callable | None = None):
-        """Compile ``lower(...)`` ahead of time (``compiler(name, lowered)`` may hand over one compiled
+        """Compile ``lower(...)`` ahead of time (``compiler(name, lower, key)`` may hand over one compiled
         elsewhere: ``gait_mjx.training.precompile``); ``signals`` then runs it. Returns the executable."""
-        lowered = self.lower(actor_params, normalizer)
-        self._compiled = lowered.compile() if compiler is None else compiler("probe", lowered)
+        if compiler is None:
+            self._compiled = self.lower(actor_params, normalizer).compile()
+        else:
+            self._compiled = compiler("probe", lambda: self.lower(actor_params, normalizer), self.key(actor_params, normalizer))
         return self._compiled
 
     def set_compiler(self, compiler: Callable | None) -> None:
@@ -265,8 +280,10 @@ def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycle
     per_subject = bool(cfg.run.per_subject) and len(subjects) > 1
     subs = [[t] for t in range(T)] if per_subject else [list(range(len(subjects)))] * T
     target = QualityTarget(cfg.run.stop_hip_rmse_rad, cfg.run.stop_knee_rmse_rad)
+    key = ("make_quality_probe", env.program_key, repr(cfg), T, per_subject, bool(trainer.batched), repr(trainer.device))
     return QualityProbe(env, trainer.networks.actor_apply, T, subs, cfg.ddpg.normalize_observations, n_steps=n_steps,
-                        cycles=cycles, target=target, pooled=per_subject, batched=trainer.batched, device=trainer.device)
+                        cycles=cycles, target=target, pooled=per_subject, batched=trainer.batched, device=trainer.device,
+                        program_key=key)
 
 
 def check_quality_config(run) -> None:

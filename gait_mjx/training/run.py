@@ -64,7 +64,7 @@ def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=Non
 
     ``devices``: how many of the visible devices it spreads over (``gait_mjx.training.devices.plan_mesh``:
     trainings over groups of devices, walkers and replay within a group); None: all of them (what
-    ``gait-mjx train`` does without ``--devices``); 1 (the default here): one device. ``compiler(name, lowered)``
+    ``gait-mjx train`` does without ``--devices``); 1 (the default here): one device. ``compiler(name, lower, key)``
     compiles the env's MJX check and the first epoch (``gait_mjx.training.precompile``; default: jit's own)."""
     from gait_mjx.training.devices import plan_mesh
     from gait_mjx.training.quality import check_quality_config
@@ -79,8 +79,11 @@ def make_trainer(cfg: TrainConfig, subjects: Sequence[SubjectReference], env=Non
         fns = env.randomization_fn(n)
         if num_trainings > 1:
             fns = [fns] * int(num_trainings)
+    # everything the trainer's programs are built from besides the walkers' systems (gait_mjx.program_key)
+    key = ("make_trainer", getattr(env, "program_key", None), repr(cfg), int(num_trainings),
+           tuple(sorted((hparams or {}).keys())), repr(mesh))
     trainer = DDPGTrainer(env, cfg.ddpg, env.config.episode_length_steps, randomization_fns=fns, track_fn=tracking_fn(env),
-                          hparams=hparams, mesh=mesh)
+                          hparams=hparams, mesh=mesh, program_key=None if key[1] is None else key)
     trainer.set_compiler(compiler)
     return trainer
 

@@ -187,22 +187,34 @@ class RunDir:
                 start_epoch, wall0 = int(saved["epoch"]), float(saved.get("wall_s", 0.0))
                 log(f"resuming from epoch {start_epoch} ({saved['env_steps']} env steps)")
             else:
+                t_init = time.monotonic()
                 ts = trainer.init() if ts is None else ts
                 start_epoch, wall0 = 0, 0.0
+                if launched is not None:
+                    import jax
+
+                    jax.block_until_ready(ts)
+                    log(f"setup: trainer built {t_init - launched:.1f} s after launch, state initialised in "
+                        f"{time.monotonic() - t_init:.1f} s")
             if built is not None:
                 ff = getattr(getattr(trainer, "env", None), "feedforward_timing_s", None) or {}
                 if ff:  # where the setup went: the feedforward's learning is most of it on a GPU host
                     log("feedforward: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in ff.items())
                         + " (ILC on the C twin; check on the MJX walker, its compile included)")
                 log(f"compiling the training epoch (first epoch; setup {time.monotonic() - built:.1f} s so far) ...")
+            t_probe = time.monotonic()
             probe = make_quality_probe(cfg, subjects, trainer) if cfg.run.eval_every_epochs > 0 else None
             if probe is not None:
                 probe.set_compiler(compiler)
+                if launched is not None:
+                    log(f"setup: quality probe built in {time.monotonic() - t_probe:.1f} s")
             if is_primary():
                 logger = RunLogger(self.path, budget.total_env_steps, trainer.env_steps(ts), progress=progress,
                                    resume_epoch=start_epoch)  # one record per epoch: later ones are redone
             else:  # the other processes of a multi-host run train and checkpoint alongside, silently
                 logger = _SilentLogger()
+            if launched is not None and built is not None:
+                log(f"setup: the loop starts {time.monotonic() - launched:.1f} s after launch")
             try:
                 return train_loop(trainer, ts, ck, logger, budget, start_epoch=start_epoch, log_every=cfg.run.log_every_epochs,
                                   checkpoint_every=cfg.run.checkpoint_every_epochs, meta=meta or run_meta(cfg, trainer, subjects),

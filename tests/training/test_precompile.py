@@ -1,9 +1,10 @@
 """Background compiles of a run (gait_mjx.training.precompile): the placeholder's programs are the run's.
 
-A background program is handed over when the run's program lowers to the same text, so the property that
-makes the background compiles pay is that a placeholder with a stand-in feedforward lowers the
-MJX check, the training epoch and the quality probe to exactly the text the run lowers them to with its
-learnt feedforward (``placeholder_env``). Fast: lowering traces but does not compile (except the twin's reset for real starts).
+A background program is handed over when the run's program has the same key (``gait_mjx.program_key``) or
+lowers to the same text, so the property that makes the background compiles pay is that a placeholder with
+a stand-in feedforward lowers the MJX check, the training epoch and the quality probe to exactly the text
+the run lowers them to with its learnt feedforward (``placeholder_env``), under the same key, and that
+another program has another key. Fast: lowering traces but does not compile (except the twin's reset for real starts).
 The slow test runs it end to end against a run without it."""
 
 import dataclasses
@@ -55,10 +56,14 @@ def test_the_placeholders_check_is_the_runs_check(setup):
     theirs = ff.lower_check(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s, starts=starts, coeffs=coeffs)
     ptwin = placeholder.feedforward_twin()
     shape = jax.eval_shape(ptwin.reset_with_sys, ptwin.combination_sys(combos[0]), jax.random.PRNGKey(0))
-    ours = ff.lower_check(placeholder, combos, shape, c.feedforward_check_s, c.feedforward_transient_s)
+    ours, our_key = ff.lower_check_keyed(placeholder, combos, shape, c.feedforward_check_s, c.feedforward_transient_s)
     assert ours.as_text() == theirs.as_text()
-    other = ff.lower_check(placeholder, combos, shape, c.feedforward_check_s + 1.0, c.feedforward_transient_s)
+    _, their_key = ff.lower_check_keyed(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s,
+                                        starts=starts, coeffs=coeffs)
+    assert our_key == their_key  # the key that hands it over without lowering names the same program
+    other, other_key = ff.lower_check_keyed(placeholder, combos, shape, c.feedforward_check_s + 1.0, c.feedforward_transient_s)
     assert other.as_text() != theirs.as_text()  # the comparison can fail: a longer check is another program
+    assert other_key != their_key
 
 
 def test_the_placeholders_epoch_and_probe_are_the_runs(setup):
@@ -72,8 +77,16 @@ def test_the_placeholders_epoch_and_probe_are_the_runs(setup):
     abstract = pl_trainer.abstract_state()
     assert pl_probe.lower(abstract.actor_params, abstract.normalizer).as_text() == \
         run_probe.lower(ts.actor_params, ts.normalizer).as_text()
-    wider = make_trainer(apply_overrides(cfg, ["ddpg.actor_hidden=24"]).validate(), subjects, env=placeholder)
+    assert pl_trainer.epoch_key() == run_trainer.epoch_key() is not None  # equal keys, and equal programs above
+    assert pl_probe.key(abstract.actor_params, abstract.normalizer) == run_probe.key(ts.actor_params, ts.normalizer)
+    wider_cfg = apply_overrides(cfg, ["ddpg.actor_hidden=24"]).validate()
+    wider = make_trainer(wider_cfg, subjects, env=placeholder_env(wider_cfg, subjects))
     assert wider.lower_epoch().as_text() != run_trainer.lower_epoch(ts).as_text()
+    assert wider.epoch_key() != run_trainer.epoch_key()  # another config: another key
+    w_probe, w_abs = make_quality_probe(wider_cfg, subjects, wider), wider.abstract_state()
+    assert w_probe.key(w_abs.actor_params, w_abs.normalizer) != run_probe.key(ts.actor_params, ts.normalizer)
+    longer = make_trainer(apply_overrides(cfg, ["ddpg.steps_per_epoch=3"]).validate(), subjects, env=placeholder)
+    assert longer.epoch_key() != run_trainer.epoch_key()  # a static of the program alone (no shape changes)
 
 
 def test_start_only_where_something_waits(setup):
@@ -110,14 +123,15 @@ class _Lowered:
 def _precompile_with(done):
     pre = Precompile.__new__(Precompile)  # its bookkeeping without the background threads
     pre.timing_s, pre.errors, pre.handed_over, pre.compiled_here = {"epoch": 1.0, "check": 2.0}, {}, [], []
-    pre._done, pre._threads, pre.differences = dict(done), {}, {}
+    pre._done, pre._threads, pre.differences, pre.by_key = dict(done), {}, {}, []
+    pre.started_at_s, pre.lower_s, pre.ready_at_s, pre.waited_s = {}, {}, {}, {}
     pre._probe_started = threading.Event()
     pre._probe_started.set()
     return pre
 
 
 def test_compile_hands_over_only_the_same_program_and_only_once():
-    pre = _precompile_with({"epoch": ("module A", "background A"), "check": ("module C", "background C")})
+    pre = _precompile_with({"epoch": (None, "module A", "background A"), "check": (None, "module C", "background C")})
     same, other = _Lowered("module A"), _Lowered("module C'")
     assert pre.compile("epoch", same) == "background A" and same.compiled == 0
     assert pre.compile("check", other) == "compiled module C'" and other.compiled == 1  # another text: compiled here
@@ -127,6 +141,24 @@ def test_compile_hands_over_only_the_same_program_and_only_once():
     assert pre.compile("probe", _Lowered("module P")) == "compiled module P"  # none in the background
     assert "epoch 1.0 s (handed over)" in pre.summary() and "check 2.0 s (compiled again here)" in pre.summary()
     assert pre.differences == {"check": "line 1: 'module C' | \"module C'\""}  # where the texts parted
+
+
+def test_an_equal_key_hands_over_without_lowering_and_another_key_falls_back_to_the_text():
+    pre = _precompile_with({"epoch": ("key A", "module A", "background A"), "check": ("key C", "module C", "background C"),
+                            "probe": ("key P", "module P", "background P")})
+    lowerings = []
+
+    def lower(text):
+        def f():
+            lowerings.append(text)
+            return _Lowered(text)
+        return f
+
+    assert pre.compile("epoch", lower("module A"), "key A") == "background A" and lowerings == []  # not lowered
+    assert pre.compile("check", lower("module C"), "key C'") == "background C" and lowerings == ["module C"]  # the text decides
+    assert pre.compile("probe", lower("module P'"), "key P'") == "compiled module P'"  # neither: compiled here
+    assert pre.by_key == ["epoch"] and pre.handed_over == ["epoch", "check"] and pre.compiled_here == ["probe"]
+    assert "epoch 1.0 s (handed over by key" in pre.summary()
 
 
 MODULE = """module @jit_f attributes {mhlo.num_partitions = 1 : i32} {
@@ -173,6 +205,7 @@ def test_a_run_with_background_compiles_takes_them_all_and_computes_the_same(set
     q = probe.evaluate(ts)
     pre.wait()
     assert not pre.errors and sorted(pre.handed_over) == ["check", "epoch", "probe"] and not pre.compiled_here
+    assert sorted(pre.by_key) == ["check", "epoch", "probe"]  # none of the run's programs was lowered again
     plain = make_trainer(cfg, subjects)
     for sid, coeffs in trainer.env.feedforward_coeffs.items():  # the same ILC and check, compiled by jit
         np.testing.assert_array_equal(coeffs, plain.env.feedforward_coeffs[sid])

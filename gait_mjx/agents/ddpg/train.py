@@ -197,7 +197,7 @@ class DDPGTrainer:
     def __init__(self, env, cfg: DDPGConfig, episode_length: int,
                  randomization_fns: Sequence[Callable | None] | Callable | None = None, action_repeat: int = 1,
                  track_fn: Callable[[Any], jax.Array] | None = None, hparams: dict[str, Sequence[float]] | None = None,
-                 mesh: jax.sharding.Mesh | None = None):
+                 mesh: jax.sharding.Mesh | None = None, program_key: Any = None):
         """``randomization_fns``: None or one brax randomization_fn (one training), or a list of them: one
         independent training per entry, vmapped (each fn gives that training's (sys_v, in_axes); the
         in_axes and tree structure must agree).
@@ -208,8 +208,13 @@ class DDPGTrainer:
         ``mesh``: a (train, data) ``jax.sharding.Mesh`` (``sharding.make_mesh``) of several devices: the state is
         laid out over it (``sharding.state_specs``) and the same epoch runs partitioned, with every walker count
         global (``cfg.num_envs`` walkers in all, split over the data axis). None or a one-device mesh: one
-        device, the program of a single-device run (the mesh's device, else the first)."""
+        device, the program of a single-device run (the mesh's device, else the first).
+
+        ``program_key``: a hashable name of everything the builder made this trainer from besides the env's
+        systems (``gait_mjx.program_key``; ``gait_mjx.training.run.make_trainer`` gives one): with it,
+        ``epoch_key`` names the epoch's program without lowering it; None: it has no key."""
         _check_config(cfg)
+        self._program_key = program_key
         hparams = dict(hparams or {})
         for k in hparams:
             if k not in SWEEPABLE:
@@ -342,18 +347,29 @@ class DDPGTrainer:
             ts = self.place(ts)
         return self._epoch.lower(ts, self.sys_v, self.hparams)
 
+    def epoch_key(self):
+        """The epoch program's ``gait_mjx.program_key`` (the builder's ``program_key`` and the arguments' types),
+        or None for a trainer built without one."""
+        if self._program_key is None:
+            return None
+        from gait_mjx.program_key import program_key
+
+        return program_key(("DDPGTrainer.epoch", self._program_key), self.abstract_state(), self.sys_v, self.hparams)
+
     def compile_epoch(self, compiler: Callable | None = None) -> float:
         """Compile the training epoch ahead of time (from the state's shapes, before ``init``; safe in a
         thread beside other work: XLA compiles without the GIL); ``epoch`` then runs that executable.
-        ``compiler(name, lowered) -> compiled`` (default: ``lowered.compile()``) may hand over one compiled
-        elsewhere. Returns the seconds it took."""
+        ``compiler(name, lower, key) -> compiled`` (default: ``lower().compile()``) may hand over one compiled
+        elsewhere (``key``: ``epoch_key``; ``lower``: ``lower_epoch``, called only if needed). Returns the seconds it took."""
         t = time.monotonic()
-        lowered = self.lower_epoch()
-        self._epoch_compiled = lowered.compile() if compiler is None else compiler("epoch", lowered)
+        if compiler is None:
+            self._epoch_compiled = self.lower_epoch().compile()
+        else:
+            self._epoch_compiled = compiler("epoch", self.lower_epoch, self.epoch_key())
         return time.monotonic() - t
 
     def set_compiler(self, compiler: Callable | None) -> None:
-        """The first ``epoch`` compiles through ``compiler("epoch", lowered)`` (``compile_epoch``) instead of
+        """The first ``epoch`` compiles through ``compiler("epoch", lower, key)`` (``compile_epoch``) instead of
         jit's own compile (``gait_mjx.training.precompile`` hands over the epoch it compiled meanwhile)."""
         self._compiler = compiler
 
