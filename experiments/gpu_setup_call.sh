@@ -22,22 +22,27 @@ FLAGS[default]=""; LOAD[default]=""
 FLAGS[noautotune]="--xla_gpu_autotune_level=0"; LOAD[noautotune]=""
 FLAGS[eager]=""; LOAD[eager]="EAGER"
 ok_variants=()
-for v in default noautotune eager; do
+profile() {  # variant
+  local v=$1
   # an unknown XLA flag aborts the process: try it on a tiny program first
   setting=(XLA_FLAGS="${FLAGS[$v]}"); [ -n "${LOAD[$v]}" ] && setting+=(CUDA_MODULE_LOADING="${LOAD[$v]}")
   if ! env "${setting[@]}" timeout 60 python3 -c \
       "import jax, jax.numpy as jnp; jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()" > "$out/try_$v.txt" 2>&1; then
-    echo "variant $v refused (try_$v.txt)"; continue
+    echo "variant $v refused (try_$v.txt)"; return
   fi
-  [ "$(left)" -lt 300 ] && { echo "skip profile $v: $(left) s left"; continue; }
-  env "${setting[@]}" timeout 150 python3 experiments/setup_profile.py --placeholder --epoch-only \
+  [ "$(left)" -lt "${2:-300}" ] && { echo "skip profile $v: $(left) s left"; return; }
+  local extra=(); [ "$v" = default ] && extra=(--start-states)  # once: the start states on the CPU and the GPU
+  env "${setting[@]}" timeout 170 python3 experiments/setup_profile.py --placeholder --epoch-only "${extra[@]}" \
     --out "$out/profile_$v.json" > "$out/profile_$v.log" 2>&1 && ok_variants+=("$v")
   tail -n 3 "$out/profile_$v.log"
   echo "profile $v done at $(( $(date +%s) - T0 )) s"
-done
+}
+profile default
+profile noautotune
 
 # the setting of the cold runs: each measured option that shortened the epoch's compile or the first runs
 chosen_flags=""; chosen_load=""
+choose() {
 python3 - "$out" > "$out/flags_chosen.txt" <<'PY'
 import json, os, sys
 out = sys.argv[1]
@@ -54,6 +59,8 @@ print(f"{flags}|{loading}")
 PY
 IFS='|' read -r chosen_flags chosen_load < "$out/flags_chosen.txt"
 echo "chosen: XLA_FLAGS='$chosen_flags' CUDA_MODULE_LOADING='$chosen_load'"
+}
+choose
 
 q="--set run.eval_every_epochs=1 --set run.stop_hip_rmse_rad=0.028 --set run.stop_knee_rmse_rad=0.035"
 run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
@@ -66,8 +73,11 @@ run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
   grep -E "setup|compiled while|finished|stopped|feedforward:" "$out/train_$name.log" | head -n 12
   echo "$name done at $(( $(date +%s) - T0 )) s"
 }
-run cold_default /tmp/cache_a "" ""
 run cold_chosen /tmp/cache_b "$chosen_flags" "$chosen_load"
 run warm_chosen /tmp/cache_b "$chosen_flags" "$chosen_load"
-run cold_chosen_check10 /tmp/cache_c "$chosen_flags" "$chosen_load" --set env.control.feedforward_check_s=10
+profile eager 200
+choose
+[ -n "$chosen_load" ] && run cold_chosen_eager /tmp/cache_c "$chosen_flags" "$chosen_load"
+run cold_default /tmp/cache_a "" ""
+run cold_chosen_check10 /tmp/cache_d "$chosen_flags" "$chosen_load" --set env.control.feedforward_check_s=10
 echo "all done at $(( $(date +%s) - T0 )) s"

@@ -7,7 +7,8 @@ on the MuJoCo C twin, the MJX check of every ILC iteration), the trainer build, 
 training epoch's compile (ahead of time, ``jit.lower().compile()``) and its first run, the quality probe's
 env build, and its first evaluation (compile + rollout). ``--cpu-feedforward`` also builds the env once more
 with JAX's CPU device as the default (the start states and the check on the host's CPU), to compare.
-``--epoch-only`` stops after the epoch. ``--placeholder``: the env with a stand-in feedforward instead of the ILC's (``gait_mjx.training.precompile``:
+``--epoch-only`` stops after the epoch; ``--start-states`` first times the ILC's start states on JAX's CPU
+device and then on the default one (each a cold compile). ``--placeholder``: the env with a stand-in feedforward instead of the ILC's (``gait_mjx.training.precompile``:
 the same programs), for the compile times alone; the epoch's and the probe's lowering (Python tracing) and
 XLA compile are then timed apart. The environment's ``XLA_FLAGS`` and ``CUDA_MODULE_LOADING`` are recorded
 (compile options to compare: run it once per setting, each in a fresh process without a compile cache).
@@ -33,6 +34,8 @@ def main() -> None:
     ap.add_argument("--cpu-feedforward", action="store_true")
     ap.add_argument("--placeholder", action="store_true", help="a stand-in feedforward (no ILC): compile times alone")
     ap.add_argument("--epoch-only", action="store_true", help="stop after the training epoch (no quality probe)")
+    ap.add_argument("--start-states", action="store_true", help="first time the ILC's start states (the twin's jitted "
+                    "reset, every subject) on JAX's CPU device, then on the default one")
     ap.add_argument("--out")
     args = ap.parse_args()
     t_import = time.monotonic()
@@ -61,6 +64,16 @@ def main() -> None:
             env_cpu = timed("env_build_cpu_device_s", lambda: make_env(cfg, subjects))
         doc["feedforward_cpu_device_s"] = {k: round(v, 2) for k, v in env_cpu.feedforward_timing_s.items()}
         del env_cpu
+    if args.start_states:  # where the ILC's start states are cheapest to compute (the first thing the setup waits for)
+        from gait_mjx.training.precompile import placeholder_env
+
+        twin = placeholder_env(cfg, subjects).feedforward_twin()
+        for dev_name, dev in (("cpu", jax.devices("cpu")[0]), ("default", jax.devices()[0])):
+            with jax.default_device(dev):
+                reset = jax.jit(twin.reset_with_sys)
+                timed(f"start_states_{dev_name}_s", lambda: [reset(twin.combination_sys(twin.nominal_combination(i)),
+                                                                   jax.random.PRNGKey(0)) for i in range(len(subjects))],
+                      arrays=True)
     if args.placeholder:
         from gait_mjx.training.precompile import placeholder_env
 
