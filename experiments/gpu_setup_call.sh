@@ -37,8 +37,9 @@ profile() {  # variant
   tail -n 3 "$out/profile_$v.log"
   echo "profile $v done at $(( $(date +%s) - T0 )) s"
 }
-profile default
-profile noautotune
+short=${SHORT:-0}  # 1: a short call (little device time left): the default profile, then a cold and a warm run
+profile default 200
+[ "$short" = 1 ] || profile noautotune
 
 # the setting of the cold runs: each measured option that shortened the epoch's compile or the first runs
 chosen_flags=""; chosen_load=""
@@ -65,7 +66,7 @@ choose
 q="--set run.eval_every_epochs=1 --set run.stop_hip_rmse_rad=0.028 --set run.stop_knee_rmse_rad=0.035"
 run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
   local name=$1 cache=$2 flags=$3 load=$4; shift 4
-  [ "$(left)" -lt 110 ] && { echo "skip $name: $(left) s left"; return; }
+  [ "$(left)" -lt "${RUN_MIN_S:-110}" ] && { echo "skip $name: $(left) s left"; return; }
   local setting=(XLA_FLAGS="$flags" GAIT_MJX_JAX_CACHE="$cache" OUT="/tmp/o_$name"); [ -n "$load" ] && setting+=(CUDA_MODULE_LOADING="$load")
   env "${setting[@]}" bash experiments/gpu_run.sh "$name" 2 $q "$@" > "$out/run_$name.txt" 2>&1
   cp /tmp/o_$name/train_$name.log /tmp/o_$name/time_to_quality_$name.json /tmp/o_$name/process_wall_$name.txt \
@@ -73,6 +74,11 @@ run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
   grep -E "setup|compiled while|finished|stopped|feedforward:" "$out/train_$name.log" | head -n 12
   echo "$name done at $(( $(date +%s) - T0 )) s"
 }
+if [ "$short" = 1 ]; then
+  run cold_default /tmp/cache_a "" ""
+  run warm_default /tmp/cache_a "" ""
+  echo "all done at $(( $(date +%s) - T0 )) s"; exit 0
+fi
 run cold_chosen /tmp/cache_b "$chosen_flags" "$chosen_load"
 run warm_chosen /tmp/cache_b "$chosen_flags" "$chosen_load"
 profile eager 200
