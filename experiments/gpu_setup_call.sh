@@ -38,7 +38,7 @@ profile() {  # variant
   echo "profile $v done at $(( $(date +%s) - T0 )) s"
 }
 short=${SHORT:-0}  # 1: a short call (little device time left): the default profile, then a cold and a warm run
-profile default 200
+[ "${PROFILE:-1}" = 1 ] && profile default 200
 [ "$short" = 1 ] || profile noautotune
 
 # the setting of the cold runs: each measured option that shortened the epoch's compile or the first runs
