@@ -60,7 +60,8 @@ Termination (``state.done``; truncation at 10 s is brax's EpisodeWrapper's, kept
 
 state.info: ``phase`` (at the next step's start), ``prev_action``, ``torque`` (N*m, last physics step),
 ``carriage_force`` (N, the treadmill's fore-aft hold on the pelvis after the step; 0 without it),
-``q_ref``/``dq_ref`` [7] (JOINTS order, at ``phase``), ``subject_index``, ``mass_scale``, ``rng``.
+``q_ref``/``dq_ref`` [7] (JOINTS order, at ``phase``), ``subject_index``, ``mass_scale``, ``rng``; with the
+online adaptation on, ``ff_adapt`` [n_act, 2H+1] (N*m, the feedforward in force; the ILC's at reset).
 
 Body-weight support (``support.fraction``, 0 = off): a constant vertical force fraction * m * g applied
 (``xfrc_applied``) at the trunk's (HAT's) centre of mass, as a constant-force harness unloads a patient.
@@ -77,7 +78,10 @@ Feedforward (``control.feedforward_iterations`` > 0): a torque of the gait phase
 ``WalkerSys.ff_coeffs`` (Fourier, N*m), learnt when the env is built by iterative learning control on the
 MuJoCo C twin (``gait_mjx.envs.feedforward``) and added to PD: torque = clip(PD + ff(phase) + residual).
 With ``control.feedforward_check_s`` > 0 the kept ILC iteration is the one that tracks best on this MJX
-walker itself (``check_on_mjx``, one batched rollout), not on the C twin.
+walker itself (``check_on_mjx``, one batched rollout), not on the C twin. With
+``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the feedforward also
+adapts while walking, by feedback-error learning on the PD torque at every physics step
+(``gait_mjx.control.adaptation``), from the ILC's at every reset.
 """
 
 from __future__ import annotations
