@@ -99,11 +99,11 @@ class QualityProbe:
         training axis (default: num_trainings > 1). ``program_key``: a hashable name of what the builder made
         this probe from (``gait_mjx.program_key``; ``make_quality_probe`` gives one), or None."""
         import jax
-
-        self._program_key = program_key
         import jax.numpy as jnp
 
         from gait_mjx.evaluation.rollouts import rollout_scan, rollout_steps
+
+        self._program_key = program_key
 
         self.env = env
         self.num_trainings = int(num_trainings)
