@@ -78,7 +78,7 @@ class Precompile:
         self.handed_over: list[str] = []  # programs the run took from here
         self.compiled_here: list[str] = []  # programs the run compiled itself (another text, or an error here)
         self.differences: dict[str, str] = {}  # program -> where the run's text first differed from the background one
-        self._done: dict[str, tuple[str, object]] = {}  # program -> (lowered text, compiled executable)
+        self._done: dict[str, tuple] = {}  # program -> (its key, lowered text, compiled executable)
         self._cfg, self._subjects, self._devices = cfg, list(subjects), devices
         self._threads: dict[str, threading.Thread] = {}
         self._t0 = time.monotonic()
