@@ -30,8 +30,6 @@ def main(argv=None) -> int:
     ap.add_argument("set", nargs="*", help="config overrides KEY=VALUE")
     args = ap.parse_args(argv)
 
-    import jax
-
     from gait_mjx.envs.feedforward import keep_best_on_mjx
     from gait_mjx.training.run import make_env
 
@@ -39,12 +37,9 @@ def main(argv=None) -> int:
     env = make_env(cfg, subjects)
     if not env.uses_feedforward or cfg.env.control.feedforward_check_s <= 0:
         raise SystemExit(f"config {name!r}: no feedforward or no MJX check (control.feedforward_iterations, feedforward_check_s)")
-    twin = env.feedforward_twin()
-    reset = jax.jit(twin.reset_with_sys)
-    learnt = []
-    for i, s in enumerate(env.subjects):
-        c = env.nominal_combination(i)
-        learnt.append((c, reset(twin.combination_sys(c), jax.random.PRNGKey(0)), env.feedforward_results[s.subject_id]))
+    nominal = [env.nominal_combination(i) for i in range(len(env.subjects))]
+    learnt = [(c, start, env.feedforward_results[s.subject_id])
+              for c, start, s in zip(nominal, env.feedforward_start_states(nominal), env.subjects)]
     ctl = cfg.env.control
     rows = []
     for secs in [float(x) for x in args.seconds.split(",") if x.strip()]:

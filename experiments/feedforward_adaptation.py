@@ -33,7 +33,6 @@ def main(argv=None) -> int:
     ap.add_argument("set", nargs="*", help="config overrides KEY=VALUE")
     args = ap.parse_args(argv)
 
-    import jax
     import numpy as np
 
     from gait_mjx.envs.feedforward import check_on_mjx
@@ -50,14 +49,10 @@ def main(argv=None) -> int:
     for g in gains:
         ecfg = dataclasses.replace(cfg.env, control=dataclasses.replace(ctl, feedforward_adapt_per_cycle=g))
         e = WalkerEnv(ecfg, env.subjects, env.mass_scales, feedforward=env.feedforward_coeffs)  # the same kept feedforward
-        twin = e.feedforward_twin()
-        reset = jax.jit(twin.reset_with_sys)
-        starts, coeffs = [], []
-        for c in range(e.n_combinations):
-            st = reset(twin.combination_sys(c), jax.random.PRNGKey(0))
+        starts, coeffs = e.feedforward_start_states(range(e.n_combinations)), []
+        for c, st in enumerate(starts):
             if e.uses_feedforward_adaptation:  # the env's reset starts the adaptation from the kept feedforward
                 st.info["ff_adapt"] = e.combination_sys(c).ff_coeffs
-            starts.append(st)
             coeffs.append(np.asarray(e.combination_sys(c).ff_coeffs))
         t0 = time.monotonic()
         err = check_on_mjx(e, list(range(e.n_combinations)), starts, np.stack(coeffs), ctl.feedforward_check_s,

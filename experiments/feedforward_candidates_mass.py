@@ -31,7 +31,6 @@ def main(argv=None) -> int:
     ap.add_argument("set", nargs="*", help="config overrides KEY=VALUE")
     args = ap.parse_args(argv)
 
-    import jax
     import numpy as np
 
     from gait_mjx.envs.feedforward import check_on_mjx
@@ -41,13 +40,10 @@ def main(argv=None) -> int:
     env = make_env(cfg, subjects)
     if not env.uses_feedforward:
         raise SystemExit(f"config {name!r}: control.feedforward_iterations = 0, there are no candidates to compare")
-    twin = env.feedforward_twin()
-    reset = jax.jit(twin.reset_with_sys)
     combos, starts, coeffs, tags = [], [], [], []
-    for c, (si, scale) in enumerate(env.combinations):
+    for c, ((si, scale), start) in enumerate(zip(env.combinations, env.feedforward_start_states(range(env.n_combinations)))):
         sid = env.subjects[si].subject_id
         res = env.feedforward_results[sid]
-        start = reset(twin.combination_sys(c), jax.random.PRNGKey(0))
         for k, cand in enumerate(res.candidates):
             combos.append(c)
             starts.append(start)

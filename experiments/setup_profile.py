@@ -67,13 +67,11 @@ def main() -> None:
     if args.start_states:  # where the ILC's start states are cheapest to compute (the first thing the setup waits for)
         from gait_mjx.training.precompile import placeholder_env
 
-        twin = placeholder_env(cfg, subjects).feedforward_twin()
+        pl = placeholder_env(cfg, subjects)
+        twin, nominal = pl.feedforward_twin(), [pl.nominal_combination(i) for i in range(len(subjects))]
         for dev_name, dev in (("cpu", jax.devices("cpu")[0]), ("default", jax.devices()[0])):
             with jax.default_device(dev):
-                reset = jax.jit(twin.reset_with_sys)
-                timed(f"start_states_{dev_name}_s", lambda: [reset(twin.combination_sys(twin.nominal_combination(i)),
-                                                                   jax.random.PRNGKey(0)) for i in range(len(subjects))],
-                      arrays=True)
+                timed(f"start_states_{dev_name}_s", lambda: pl.feedforward_start_states(nominal, twin))
     if args.placeholder:
         from gait_mjx.training.precompile import placeholder_env
 

@@ -284,6 +284,15 @@ class WalkerEnv(Env):
             reset=dataclasses.replace(cfg.reset, random_phase=False, noise_q_rad=0.0, noise_dq_radps=0.0))
         return WalkerEnv(plain, self.subjects, self.mass_scales)
 
+    def feedforward_start_states(self, combinations: Sequence[int], twin: "WalkerEnv | None" = None) -> list[State]:
+        """Where the ILC and the MJX check start on each combination: the twin's deterministic phase-0 reset
+        (``twin``: this env's ``feedforward_twin()``, built if not given), one jitted reset for all, waited for."""
+        twin = self.feedforward_twin() if twin is None else twin
+        reset = jax.jit(twin.reset_with_sys)
+        out = [reset(twin.combination_sys(c), jax.random.PRNGKey(0)) for c in combinations]
+        jax.block_until_ready(out)
+        return out
+
     def feedforward_check_combinations(self, subject_indices: Sequence[int]) -> list[int]:
         """The combination of every slot of the MJX check (``feedforward.keep_best_on_mjx``) of these subjects:
         each subject's nominal walker once per ILC iteration (0 = plain PD included)."""
@@ -312,13 +321,10 @@ class WalkerEnv(Env):
             return
         ctl = self.config.control
         twin = self.feedforward_twin()
-        reset = jax.jit(twin.reset_with_sys)
         t0 = time.monotonic()
-        starts = {}  # subject index -> (nominal combination, its deterministic phase-0 start state)
-        for i in todo:
-            nominal = self.nominal_combination(i)
-            starts[i] = (nominal, reset(twin.combination_sys(nominal), jax.random.PRNGKey(0)))
-        jax.block_until_ready([st for _, st in starts.values()])
+        nominal = [self.nominal_combination(i) for i in todo]
+        # subject index -> (nominal combination, its deterministic phase-0 start state)
+        starts = dict(zip(todo, zip(nominal, self.feedforward_start_states(nominal, twin))))
         self.feedforward_timing_s["start_s"] = time.monotonic() - t0  # the reset's compile, mostly
         t0 = time.monotonic()  # the subjects' ILCs, in worker processes where there are cores for them
         results = learn_feedforward_jobs(

@@ -82,7 +82,6 @@ class Precompile:
         self._cfg, self._subjects, self._devices = cfg, list(subjects), devices
         self._threads: dict[str, threading.Thread] = {}
         self._t0 = time.monotonic()
-        self.started_at_s: dict[str, float] = {}  # program -> when its thread began (s after this object was made)
         self.lower_s: dict[str, float] = {}  # program -> seconds its lowering (Python tracing) took there
         self.ready_at_s: dict[str, float] = {}  # program -> when its executable was ready (s after this object was made)
         self.waited_s: dict[str, float] = {}  # program -> seconds the run waited for it in ``compile``
@@ -140,7 +139,6 @@ class Precompile:
         """``lower() -> (lowered, key)`` and its compile in a background thread."""
         def run():
             t = time.monotonic()
-            self.started_at_s[name] = round(t - self._t0, 2)
             try:
                 lowered, key = lower()
                 t_low = time.monotonic()

@@ -124,7 +124,7 @@ def _precompile_with(done):
     pre = Precompile.__new__(Precompile)  # its bookkeeping without the background threads
     pre.timing_s, pre.errors, pre.handed_over, pre.compiled_here = {"epoch": 1.0, "check": 2.0}, {}, [], []
     pre._done, pre._threads, pre.differences, pre.by_key = dict(done), {}, {}, []
-    pre.started_at_s, pre.lower_s, pre.ready_at_s, pre.waited_s = {}, {}, {}, {}
+    pre.lower_s, pre.ready_at_s, pre.waited_s = {}, {}, {}
     pre._probe_started = threading.Event()
     pre._probe_started.set()
     return pre
