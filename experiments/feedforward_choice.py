@@ -1,13 +1,17 @@
 """Which feedforward (ILC) setting: PD + feedforward with no residual, per subject, tracking against smoothness.
 
     JAX_PLATFORMS=cpu .venv/bin/python experiments/feedforward_choice.py [--subjects ID ...] [--seconds 12]
+        [--derivative-weights 0,0.0025,0.025]
 
 For each setting (harmonics, ILC gain, iterations, learning window / transient) the feedforward is learnt
 as the env learns it (``WalkerEnv`` with those ``env.control.feedforward_*`` keys, the named configs' rig,
 the evaluation's deterministic phase-0 reset), then the MuJoCo C twin runs PD + feedforward with a zero
 residual for ``--seconds`` and reports hip / knee RMSE (rad, after 2 s) and the torque-rate RMS (N*m/s, of
 the applied torque sampled at the control rate, as ``gait-mjx eval`` computes it), beside plain PD.
-Writes experiments/results/feedforward_choice_<device>.json.
+Writes experiments/results/feedforward_choice_<device>.json. ``--derivative-weights``: instead of the settings
+above, the named configs' setting with each smoothing weight of the ILC's fit (``fit_fourier``'s
+``derivative_weight``, phase^2: a charge on the feedforward's own rate), written to
+feedforward_choice_smoothing_<device>.json.
 """
 
 from __future__ import annotations
@@ -49,8 +53,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", nargs="+", default=None, help="subject ids (default: the shipped default set)")
     ap.add_argument("--seconds", type=float, default=12.0, help="simulated seconds of each check rollout")
+    ap.add_argument("--derivative-weights", default=None,
+                    help="comma-separated smoothing weights of the ILC's fit, on the named configs' setting")
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
     args = ap.parse_args(argv)
+    weights = None
+    if args.derivative_weights is not None:
+        try:
+            weights = [float(w) for w in args.derivative_weights.split(",")]
+        except ValueError:
+            ap.error(f"--derivative-weights: expected comma-separated numbers, got {args.derivative_weights!r}")
 
     import jax
 
@@ -69,7 +81,21 @@ def main(argv=None) -> int:
     for c, s in enumerate(subjects):
         rows.append({"subject": s.subject_id, "controller": "pd", **run_pd(plain, c, starts[c], None, args.seconds)})
         print(json.dumps(rows[-1]), flush=True)
-    for h, g, it, win, tr in SETTINGS:
+    if weights is not None:
+        from gait_mjx.envs.feedforward import learn_feedforward
+
+        ctl = base.control
+        for w in weights:
+            for c, s in enumerate(subjects):
+                t0 = time.monotonic()
+                res = learn_feedforward(plain, c, starts[c], ctl.feedforward_iterations, ctl.feedforward_harmonics,
+                                        ctl.feedforward_gain, seconds=ctl.feedforward_window_s,
+                                        transient_s=ctl.feedforward_transient_s, derivative_weight=w)
+                rows.append({"subject": s.subject_id, "controller": "pd_ff", "derivative_weight": w,
+                             "best_iteration_c_twin": res.best_iteration, "learn_s": time.monotonic() - t0,
+                             **run_pd(plain, c, starts[c], res.coeffs, args.seconds)})
+                print(json.dumps(rows[-1]), flush=True)
+    for h, g, it, win, tr in (SETTINGS if weights is None else ()):
         keys = [f"control.feedforward_harmonics={h}", f"control.feedforward_gain={g}",
                 f"control.feedforward_iterations={it}", f"control.feedforward_window_s={win}",
                 f"control.feedforward_transient_s={tr}"]
@@ -85,14 +111,19 @@ def main(argv=None) -> int:
             print(json.dumps(rows[-1]), flush=True)
     dev = jax.devices()[0]
     slug = (getattr(dev, "device_kind", "") or dev.platform).lower().replace(" ", "_")
-    out = pathlib.Path(args.out) / f"feedforward_choice_{'cpu' if dev.platform == 'cpu' else slug}.json"
+    stem = "feedforward_choice" if weights is None else "feedforward_choice_smoothing"
+    out = pathlib.Path(args.out) / f"{stem}_{'cpu' if dev.platform == 'cpu' else slug}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     from gait_mjx.io_atomic import write_text
 
     write_text(out, json.dumps({
         "what": "PD + feedforward (no residual) per ILC setting on the MuJoCo C twin, against plain PD",
         "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "check_seconds": args.seconds, "settings": [list(x) for x in SETTINGS], "rows": rows}, indent=1))
+        "check_seconds": args.seconds, "rows": rows,
+        **({"settings": [list(x) for x in SETTINGS]} if weights is None else {
+            "derivative_weights": weights, "setting": {k: getattr(base.control, f"feedforward_{k}") for k in
+                                                        ("harmonics", "gain", "iterations", "window_s", "transient_s")},
+            "note": "the kept iteration is the C twin's best (learn_feedforward), not the MJX check's"})}, indent=1))
     print(f"wrote {out}")
     return 0
 

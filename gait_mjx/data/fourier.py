@@ -31,16 +31,28 @@ def design_matrix(phase: np.ndarray, harmonics: int) -> np.ndarray:
     return np.concatenate([np.ones((phase.size, 1)), np.cos(ang), np.sin(ang)], axis=1)
 
 
-def fit_fourier(phase: np.ndarray, values: np.ndarray, harmonics: int) -> np.ndarray:
-    """Least-squares Fourier coefficients [..., 2H+1] of ``values`` [N] or [N, C] sampled at ``phase`` [N]."""
+def fit_fourier(phase: np.ndarray, values: np.ndarray, harmonics: int, derivative_weight: float = 0.0) -> np.ndarray:
+    """Least-squares Fourier coefficients [..., 2H+1] of ``values`` [N] or [N, C] sampled at ``phase`` [N].
+
+    ``derivative_weight`` w >= 0 (phase^2) makes it a smoothing fit: it minimises
+    mean((values - f)^2) + w * mean((df/dphase)^2), the second mean over one cycle, i.e. a ridge penalty of
+    w * (2 pi k)^2 / 2 on harmonic k's a_k^2 + b_k^2 (the mean a0 is not penalised). w = 0: plain least squares."""
     if harmonics < MIN_HARMONICS:
         raise ValueError(f"harmonics must be >= {MIN_HARMONICS}, got {harmonics}")
+    if not (np.isfinite(derivative_weight) and derivative_weight >= 0.0):
+        raise ValueError(f"derivative_weight must be finite and >= 0, got {derivative_weight}")
     values = np.asarray(values, dtype=np.float64)
     a = design_matrix(phase, harmonics)
     if a.shape[0] < a.shape[1]:
         raise ValueError(f"{a.shape[0]} samples cannot determine {a.shape[1]} Fourier coefficients")
-    coeffs, *_ = np.linalg.lstsq(a, values, rcond=None)
-    return coeffs.T  # [C, 2H+1] or [2H+1]
+    if derivative_weight == 0.0:
+        coeffs, *_ = np.linalg.lstsq(a, values, rcond=None)
+        return coeffs.T  # [C, 2H+1] or [2H+1]
+    k = np.arange(1, harmonics + 1, dtype=np.float64)
+    penalty = derivative_weight * np.concatenate([[0.0], (2 * np.pi * k) ** 2 / 2, (2 * np.pi * k) ** 2 / 2])
+    n = a.shape[0]
+    coeffs = np.linalg.solve(a.T @ a / n + np.diag(penalty), a.T @ values / n)
+    return coeffs.T
 
 
 def fourier_eval(coeffs: jnp.ndarray, phase: jnp.ndarray):

@@ -70,11 +70,12 @@ def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, ste
 
 
 def learn_feedforward(env, combination: int, start_state, iterations: int, harmonics: int, gain: float,
-                      seconds: float = 5.0, transient_s: float = 2.0) -> FeedforwardResult:
+                      seconds: float = 5.0, transient_s: float = 2.0, derivative_weight: float = 0.0) -> FeedforwardResult:
     """ILC on combination ``combination`` of ``env`` (a WalkerEnv) from ``start_state`` (an unbatched env state).
 
     Each iteration runs ``seconds`` of the control law with a zero residual in MuJoCo C and fits the applied
-    torque over the samples after ``transient_s``."""
+    torque over the samples after ``transient_s`` (``derivative_weight`` > 0: a smoothing fit, see
+    ``gait_mjx.data.fourier.fit_fourier``; measured by ``experiments/feedforward_choice.py --derivative-weights``)."""
     ff = np.zeros((env.action_size, 2 * harmonics + 1))
     best, best_err, history, candidates = ff.copy(), np.inf, [], []
     steps = int(round(seconds / env.dt))
@@ -86,7 +87,7 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
         if sum(err) < best_err:
             best, best_err = ff.copy(), sum(err)
         if it < iterations and ok:
-            fit = fit_fourier(phases, taus, harmonics)
+            fit = fit_fourier(phases, taus, harmonics, derivative_weight)
             ff = (1.0 - gain) * ff + gain * fit
     best_it = int(np.argmin([sum(h) for h in history]))
     return FeedforwardResult(coeffs=best, rmse_rad=history, best_iteration=best_it, candidates=np.stack(candidates))
