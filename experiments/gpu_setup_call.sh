@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
-# One device call (/work/.library/device) for issue 12's setup time: the compile options, then cold and warm
-# time to quality with the best of them. The device returns at most 8 files, so results collect in /tmp/res and
+# One device call (/work/.library/device) for issue 12: cold and warm time to quality, then the compile options
+# (no autotuning, a 10 s check) and their profiles. The device returns at most 8 files, so results collect in /tmp/res and
 # are packed into $OUT/setup_call.tgz after every step (a call cut off at its limit still returns what it had):
 #   profile_<variant>.json   experiments/setup_profile.py --placeholder per compile setting (fresh process, no cache)
 #   *_<name>.*               experiments/gpu_run.sh of each training run (cold: its own empty compile cache)
-#   flags_chosen.txt         the setting the last runs used
 #
 #   bash experiments/gpu_setup_call.sh [LIMIT_S]
 set -uo pipefail
@@ -23,7 +22,7 @@ echo "installed at $(( $(date +%s) - T0 )) s"
 declare -A FLAGS LOAD
 FLAGS[default]=""; LOAD[default]=""
 FLAGS[noautotune]="--xla_gpu_autotune_level=0"; LOAD[noautotune]=""
-FLAGS[eager]=""; LOAD[eager]="EAGER"
+
 ok_variants=()
 profile() {  # variant
   local v=$1
@@ -41,32 +40,6 @@ profile() {  # variant
   echo "profile $v done at $(( $(date +%s) - T0 )) s"
   pack
 }
-short=${SHORT:-0}  # 1: a short call (little device time left): the default profile, then a cold and a warm run
-[ "${PROFILE:-1}" = 1 ] && profile default 200
-[ "$short" = 1 ] || profile noautotune
-
-# the setting of the cold runs: each measured option that shortened the epoch's compile or the first runs
-chosen_flags=""; chosen_load=""
-choose() {
-python3 - "$out" > "$out/flags_chosen.txt" <<'PY'
-import json, os, sys
-out = sys.argv[1]
-def load(v):
-    p = os.path.join(out, f"profile_{v}.json")
-    return json.load(open(p)) if os.path.exists(p) else None
-base, na, ea = load("default"), load("noautotune"), load("eager")
-flags, loading = "", ""
-if base and na and na["epoch_xla_compile_s"] < 0.95 * base["epoch_xla_compile_s"] and na["second_epoch_s"] <= 1.1 * base["second_epoch_s"]:
-    flags = "--xla_gpu_autotune_level=0"
-if base and ea and ea["first_epoch_s"] < base["first_epoch_s"] - 1.0:
-    loading = "EAGER"
-print(f"{flags}|{loading}")
-PY
-IFS='|' read -r chosen_flags chosen_load < "$out/flags_chosen.txt"
-echo "chosen: XLA_FLAGS='$chosen_flags' CUDA_MODULE_LOADING='$chosen_load'"
-}
-choose
-
 q="--set run.eval_every_epochs=1 --set run.stop_hip_rmse_rad=0.028 --set run.stop_knee_rmse_rad=0.035"
 run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
   local name=$1 cache=$2 flags=$3 load=$4; shift 4
@@ -79,16 +52,16 @@ run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
   echo "$name done at $(( $(date +%s) - T0 )) s"
   pack
 }
-if [ "$short" = 1 ]; then
-  run cold_default /tmp/cache_a "" ""
-  run warm_default /tmp/cache_a "" ""
-  echo "all done at $(( $(date +%s) - T0 )) s"; exit 0
-fi
-run cold_chosen /tmp/cache_b "$chosen_flags" "$chosen_load"
-run warm_chosen /tmp/cache_b "$chosen_flags" "$chosen_load"
-profile eager 200
-choose
-[ -n "$chosen_load" ] && run cold_chosen_eager /tmp/cache_c "$chosen_flags" "$chosen_load"
+# The most telling runs first (a call may be cut short by the session's device time): cold and warm time to
+# quality as shipped, then cold with the two compile-side options (no autotuning, a 10 s MJX check), then the
+# compile profiles, then that setting warm.
+noat="--xla_gpu_autotune_level=0"
+XLA_FLAGS="$noat" timeout 60 python3 -c "import jax, jax.numpy as jnp; jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()" \
+  > "$out/try_noautotune.txt" 2>&1 || { echo "XLA refused $noat (try_noautotune.txt)"; noat=""; }
 run cold_default /tmp/cache_a "" ""
-run cold_chosen_check10 /tmp/cache_d "$chosen_flags" "$chosen_load" --set env.control.feedforward_check_s=10
+run warm_default /tmp/cache_a "" ""
+run cold_noautotune_check10 /tmp/cache_b "$noat" "" --set env.control.feedforward_check_s=10
+[ "${PROFILE:-1}" = 1 ] && profile default 200
+[ "${PROFILE:-1}" = 1 ] && profile noautotune 150
+run warm_noautotune_check10 /tmp/cache_b "$noat" "" --set env.control.feedforward_check_s=10
 echo "all done at $(( $(date +%s) - T0 )) s"
