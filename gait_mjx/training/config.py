@@ -84,8 +84,11 @@ class TrainConfig:
 def rehab_env_config() -> WalkerEnvConfig:
     """The walker as a rehabilitation robot holds it: the env the named configs train and evaluate on.
 
-    * 80 % body-weight support at the trunk's centre of mass and a trunk-pitch harness (300 N*m/rad,
-      30 N*m*s/rad), as treadmill gait trainers carry a patient. Without them the plain PD falls within
+    * 80 % body-weight support at the trunk's centre of mass and a trunk-pitch harness (1000 N*m/rad,
+      100 N*m*s/rad), as treadmill gait trainers carry a patient and strap the trunk upright. At 300 / 30
+      a walker could settle into a second gait from a perturbed start, bent forward at the trunk by
+      ~0.45 rad with its hips at their torque limit (2 of 90 starts of PD + feedforward; 0 of 90 at
+      1000 / 100: experiments/harness_stiffness.py, docs/envs.md). Without them the plain PD falls within
       about 1 s for every subject (experiments/results/pd_baseline_cpu.json), and neither PD nor a residual
       learnt on 2 CPU cores in 15 minutes walks 10 s; with them PD stays up (95 % of 10 s episodes) but
       tracks with 0.08..0.19 rad RMSE, which is what the residual is to improve.
@@ -127,8 +130,8 @@ def rehab_env_config() -> WalkerEnvConfig:
     env = default_env_config()
     return dataclasses.replace(
         env,
-        support=dataclasses.replace(env.support, fraction=0.8, pitch_stiffness_nm_per_rad=300.0,
-                                    pitch_damping_nms_per_rad=30.0),
+        support=dataclasses.replace(env.support, fraction=0.8, pitch_stiffness_nm_per_rad=1000.0,
+                                    pitch_damping_nms_per_rad=100.0),
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
         control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
