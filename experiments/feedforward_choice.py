@@ -1,7 +1,7 @@
 """Which feedforward (ILC) setting: PD + feedforward with no residual, per subject, tracking against smoothness.
 
     JAX_PLATFORMS=cpu .venv/bin/python experiments/feedforward_choice.py [--subjects ID ...] [--seconds 12]
-        [--derivative-weights 0,0.0025,0.025]
+        [--derivative-weights 0,0.0013,0.005,0.025,0.076]
 
 For each setting (harmonics, ILC gain, iterations, learning window / transient) the feedforward is learnt
 as the env learns it (``WalkerEnv`` with those ``env.control.feedforward_*`` keys, the named configs' rig,

@@ -22,7 +22,6 @@ echo "installed at $(( $(date +%s) - T0 )) s"
 declare -A FLAGS LOAD
 FLAGS[default]=""; LOAD[default]=""
 FLAGS[noautotune]="--xla_gpu_autotune_level=0"; LOAD[noautotune]=""
-
 ok_variants=()
 profile() {  # variant
   local v=$1

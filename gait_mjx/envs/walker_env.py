@@ -625,9 +625,10 @@ class WalkerEnv(Env):
         # Positions only (kinematics and subtree centres of mass): what the observation, the fall test and the
         # first step's control law and rig read of d. The first step's mjx.step runs the whole forward pass
         # from qpos / qvel again (its solver starts from qacc_warmstart, which a forward pass here would not
-        # set), so the trajectory is the same bits as after mjx.forward, and the reset compiles in about half
-        # the time (no collision, constraints or solver: 3.7 s against 7.7 s on the 2-core CPU), the first
-        # thing the feedforward's setup waits for.
+        # set), so the trajectory is the one after mjx.forward (the same bits on the 2-core CPU: a 2-minute
+        # cpu-config training logged 119 of 119 records equal), and the reset compiles in about half the time
+        # (no collision, constraints or solver: 3.7 s against 7.7 s there), the first thing the feedforward's
+        # setup waits for.
         d = mjx.com_pos(m, mjx.kinematics(m, d))
         prev_action = jnp.zeros(self._n_act, jnp.float32)
         obs = self._obs(sys, d, phase, prev_action)
