@@ -16,25 +16,25 @@ from gait_mjx.training.config import rehab_env_config
 
 @pytest.fixture(scope="module")
 def ff_env():
-    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=3", "control.residual_scale_nm=0",
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=5", "control.residual_scale_nm=0",
                                                "control.feedforward_check_s=0"])
     return WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(0.95, 1.0))
 
 
 def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
     # window = check: the C twin and the MJX walker score the same seconds of the same rollout
-    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=2", "control.feedforward_window_s=4",
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=4", "control.feedforward_window_s=4",
                                                "control.feedforward_transient_s=1", "control.feedforward_check_s=4"])
     env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
     res = env.feedforward_results["2014015"]
-    assert res.candidates.shape == (3, 4, 2 * cfg.control.feedforward_harmonics + 1)
+    assert res.candidates.shape == (5, 4, 2 * cfg.control.feedforward_harmonics + 1)
     np.testing.assert_array_equal(res.candidates[0], 0.0)  # iteration 0 is plain PD
-    assert len(res.check_rmse_rad) == 3 and np.all(np.isfinite(res.check_rmse_rad))
+    assert len(res.check_rmse_rad) == 5 and np.all(np.isfinite(res.check_rmse_rad))
     assert res.best_iteration == int(np.argmin([sum(e) for e in res.check_rmse_rad]))
     np.testing.assert_array_equal(np.asarray(env.combination_sys(0).ff_coeffs), res.candidates[res.best_iteration].astype(np.float32))
     # one model in two engines: on this steady gait they agree (measured: within 1 %)
     np.testing.assert_allclose(np.asarray(res.check_rmse_rad), np.asarray(res.rmse_rad), rtol=0.1)
-    assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.61
+    assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.48
     assert set(env.feedforward_timing_s) == {"start_s", "ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
 
 
@@ -55,7 +55,7 @@ def test_ilc_feedforward_cuts_the_pd_error_on_a_shipped_subject(ff_env):
     pd_hip, pd_knee = res.rmse_rad[0]  # iteration 0 is plain PD
     best_hip, best_knee = res.rmse_rad[res.best_iteration]
     assert res.best_iteration > 0
-    assert best_hip < 0.5 * pd_hip and best_knee < 0.6 * pd_knee  # measured: 0.018 -> 0.003, 0.011 -> 0.003 rad
+    assert best_hip < 0.5 * pd_hip and best_knee < 0.6 * pd_knee  # measured: 0.024 -> 0.009, 0.015 -> 0.007 rad
     ff = np.asarray(ff_env.combination_sys(0).ff_coeffs)
     assert ff.shape == (4, 2 * ff_env.config.control.feedforward_harmonics + 1) and np.abs(ff).max() > 1.0
     # the same feedforward for every mass scale of the subject (the robot does not know the mass error)
