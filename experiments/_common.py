@@ -1,4 +1,5 @@
-"""What the benchmark scripts share: a named config with its shipped subjects, and where results go."""
+"""What the benchmark scripts share: a named config with its shipped subjects, a C-twin score of PD (+ feedforward),
+and where results go."""
 
 from __future__ import annotations
 
@@ -16,6 +17,20 @@ def config_and_subjects(name: str | None, overrides: list[str]):
     name = name or default_config_name()
     cfg = build_config(name, overrides)
     return name, cfg, load_references(default_reference_path(), list(cfg.run.subjects) or None)
+
+
+def score_pd_ff(env, combination: int, start, ff, seconds: float, transient_s: float = 2.0) -> dict:
+    """PD + ``ff`` (None: plain PD) with a zero residual on the MuJoCo C twin of ``env`` from ``start``: hip /
+    knee RMSE after ``transient_s`` and the torque-rate RMS (control-rate samples, as ``gait-mjx eval``)."""
+    import numpy as np
+
+    from gait_mjx.envs.feedforward import rollout_pd_ff
+
+    _, tau, (hip, knee), ok = rollout_pd_ff(env, combination, start, ff, int(round(seconds / env.dt)),
+                                            int(round(transient_s / env.dt)))
+    return {"hip_rmse_rad": hip, "knee_rmse_rad": knee,
+            "torque_rate_rms_nm_per_s": float(np.sqrt(np.mean((np.diff(tau, axis=0) / env.dt) ** 2))),
+            "stayed_up": ok}
 
 
 def device_kind() -> str:

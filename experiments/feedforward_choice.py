@@ -26,6 +26,8 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments._common import score_pd_ff  # noqa: E402
+
 SETTINGS = (  # (harmonics, gain, iterations, window_s, transient_s)
     (10, 0.5, 6, 5.0, 2.0),  # the named configs' setting before this measurement
     (6, 0.5, 6, 5.0, 2.0),
@@ -34,19 +36,6 @@ SETTINGS = (  # (harmonics, gain, iterations, window_s, transient_s)
     (3, 0.25, 8, 10.0, 3.0),
     (2, 0.25, 8, 10.0, 3.0),
 )
-
-
-def run_pd(env, c, start, ff, seconds: float, transient_s: float = 2.0) -> dict:
-    """PD + ``ff`` (None: plain PD) on the C twin: RMSE and torque-rate RMS after ``transient_s``."""
-    import numpy as np
-
-    from gait_mjx.envs.feedforward import rollout_pd_ff
-
-    _, tau, (hip, knee), ok = rollout_pd_ff(env, c, start, ff, int(round(seconds / env.dt)),
-                                            int(round(transient_s / env.dt)))
-    return {"hip_rmse_rad": hip, "knee_rmse_rad": knee,
-            "torque_rate_rms_nm_per_s": float(np.sqrt(np.mean((np.diff(tau, axis=0) / env.dt) ** 2))),
-            "stayed_up": ok}
 
 
 def main(argv=None) -> int:
@@ -75,11 +64,10 @@ def main(argv=None) -> int:
     subjects = load_references(default_reference_path(), args.subjects)
     base = eval_env_config(rehab_env_config())
     plain = WalkerEnv(apply_overrides(base, ["control.feedforward_iterations=0"]), subjects, (1.0,))
-    reset = jax.jit(plain.reset_with_sys)
-    starts = [reset(plain.combination_sys(c), jax.random.PRNGKey(0)) for c in range(len(subjects))]
+    starts = plain.feedforward_start_states(range(len(subjects)), twin=plain)  # the evaluation's phase-0 reset
     rows = []
     for c, s in enumerate(subjects):
-        rows.append({"subject": s.subject_id, "controller": "pd", **run_pd(plain, c, starts[c], None, args.seconds)})
+        rows.append({"subject": s.subject_id, "controller": "pd", **score_pd_ff(plain, c, starts[c], None, args.seconds)})
         print(json.dumps(rows[-1]), flush=True)
     if weights is not None:
         from gait_mjx.envs.feedforward import learn_feedforward
@@ -93,9 +81,9 @@ def main(argv=None) -> int:
                                         transient_s=ctl.feedforward_transient_s, derivative_weight=w)
                 rows.append({"subject": s.subject_id, "controller": "pd_ff", "derivative_weight": w,
                              "best_iteration_c_twin": res.best_iteration, "learn_s": time.monotonic() - t0,
-                             **run_pd(plain, c, starts[c], res.coeffs, args.seconds)})
+                             **score_pd_ff(plain, c, starts[c], res.coeffs, args.seconds)})
                 print(json.dumps(rows[-1]), flush=True)
-    for h, g, it, win, tr in (SETTINGS if weights is None else ()):
+    for h, g, it, win, tr in SETTINGS if weights is None else []:
         keys = [f"control.feedforward_harmonics={h}", f"control.feedforward_gain={g}",
                 f"control.feedforward_iterations={it}", f"control.feedforward_window_s={win}",
                 f"control.feedforward_transient_s={tr}"]
@@ -107,7 +95,7 @@ def main(argv=None) -> int:
             res = env.feedforward_results[s.subject_id]
             rows.append({"subject": s.subject_id, "controller": "pd_ff", "harmonics": h, "gain": g, "iterations": it,
                          "window_s": win, "transient_s": tr, "best_iteration": res.best_iteration,
-                         "learn_s_all_subjects": learn_s, **run_pd(plain, c, starts[c], ff, args.seconds)})
+                         "learn_s_all_subjects": learn_s, **score_pd_ff(plain, c, starts[c], ff, args.seconds)})
             print(json.dumps(rows[-1]), flush=True)
     dev = jax.devices()[0]
     slug = (getattr(dev, "device_kind", "") or dev.platform).lower().replace(" ", "_")

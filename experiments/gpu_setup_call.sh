@@ -22,19 +22,20 @@ echo "installed at $(( $(date +%s) - T0 )) s"
 declare -A FLAGS LOAD
 FLAGS[default]=""; LOAD[default]=""
 FLAGS[noautotune]="--xla_gpu_autotune_level=0"; LOAD[noautotune]=""
-ok_variants=()
+# an unknown XLA flag aborts the process: try a setting on a tiny program first (name, env assignments...)
+setting_ok() {
+  local name=$1; shift
+  env "$@" timeout 60 python3 -c "import jax, jax.numpy as jnp; jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()" \
+    > "$out/try_$name.txt" 2>&1 || { echo "setting $name refused (try_$name.txt)"; return 1; }
+}
 profile() {  # variant
   local v=$1
-  # an unknown XLA flag aborts the process: try it on a tiny program first
   setting=(XLA_FLAGS="${FLAGS[$v]}"); [ -n "${LOAD[$v]}" ] && setting+=(CUDA_MODULE_LOADING="${LOAD[$v]}")
-  if ! env "${setting[@]}" timeout 60 python3 -c \
-      "import jax, jax.numpy as jnp; jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()" > "$out/try_$v.txt" 2>&1; then
-    echo "variant $v refused (try_$v.txt)"; return
-  fi
+  setting_ok "$v" "${setting[@]}" || return
   [ "$(left)" -lt "${2:-300}" ] && { echo "skip profile $v: $(left) s left"; return; }
   local extra=(); [ "$v" = default ] && extra=(--start-states)  # once: the start states on the CPU and the GPU
   env "${setting[@]}" timeout 170 python3 experiments/setup_profile.py --placeholder --epoch-only "${extra[@]}" \
-    --out "$out/profile_$v.json" > "$out/profile_$v.log" 2>&1 && ok_variants+=("$v")
+    --out "$out/profile_$v.json" > "$out/profile_$v.log" 2>&1
   tail -n 3 "$out/profile_$v.log"
   echo "profile $v done at $(( $(date +%s) - T0 )) s"
   pack
@@ -55,8 +56,7 @@ run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
 # quality as shipped, then cold with the two compile-side options (no autotuning, a 10 s MJX check), then the
 # compile profiles, then that setting warm.
 noat="--xla_gpu_autotune_level=0"
-XLA_FLAGS="$noat" timeout 60 python3 -c "import jax, jax.numpy as jnp; jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()" \
-  > "$out/try_noautotune.txt" 2>&1 || { echo "XLA refused $noat (try_noautotune.txt)"; noat=""; }
+setting_ok noautotune XLA_FLAGS="$noat" || noat=""
 run cold_default /tmp/cache_a "" ""
 run warm_default /tmp/cache_a "" ""
 run cold_noautotune_check10 /tmp/cache_b "$noat" "" --set env.control.feedforward_check_s=10

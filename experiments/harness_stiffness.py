@@ -31,6 +31,8 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments._common import device_kind, results_path, score_pd_ff  # noqa: E402
+
 BAD_HIP_RMSE_RAD = 0.05
 MASS_SCALES = (0.95, 1.0, 1.05)
 
@@ -51,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--settings", default="300:30,1000:100,3000:300")
     ap.add_argument("--seeds", type=int, default=6, help="perturbed starts per subject and mass scale")
     ap.add_argument("--subjects", nargs="+", default=None, help="subject ids (default: the shipped default set)")
-    ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
+    ap.add_argument("--out", default=None, help="output JSON (default experiments/results/harness_stiffness_<device>.json)")
     args = ap.parse_args(argv)
 
     import jax
@@ -60,7 +62,6 @@ def main(argv=None) -> int:
 
     from gait_mjx.config import apply_overrides
     from gait_mjx.data.reference import default_reference_path, load_references
-    from gait_mjx.envs.feedforward import rollout_pd_ff
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.evaluation.rollouts import eval_env_config
     from gait_mjx.training.config import rehab_env_config
@@ -74,15 +75,12 @@ def main(argv=None) -> int:
         env = WalkerEnv(cfg, subjects, MASS_SCALES)
         learn_s = time.monotonic() - t0
         plain = WalkerEnv(apply_overrides(eval_env_config(cfg), ["control.feedforward_iterations=0"]), subjects, (1.0,))
-        reset = jax.jit(plain.reset_with_sys)
+        starts = plain.feedforward_start_states(range(len(subjects)), twin=plain)  # the evaluation's phase-0 reset
         phase0 = []
         for ci, s in enumerate(subjects):
-            start = reset(plain.combination_sys(ci), jax.random.PRNGKey(0))
             row = {"subject": s.subject_id, "ilc_kept_iteration": env.feedforward_results[s.subject_id].best_iteration}
             for name, ff in (("pd", None), ("pd_ff", env.feedforward_coeffs[s.subject_id])):
-                _, tau, (hip, knee), ok = rollout_pd_ff(plain, ci, start, ff, 1200, 200)
-                row[name] = {"hip_rmse_rad": hip, "knee_rmse_rad": knee, "stayed_up": ok,
-                             "torque_rate_rms_nm_per_s": float(np.sqrt(np.mean((np.diff(tau, axis=0) / plain.dt) ** 2)))}
+                row[name] = score_pd_ff(plain, ci, starts[ci], ff, seconds=12.0, transient_s=2.0)
             phase0.append(row)
             print(json.dumps({"stiffness": k, **row}), flush=True)
 
@@ -115,9 +113,7 @@ def main(argv=None) -> int:
         results.append({"stiffness_nm_per_rad": k, "damping_nms_per_rad": c, "learn_s": learn_s, "phase0": phase0,
                         "perturbed_starts": starts, "bad_starts": len(bad)})
 
-    dev = jax.devices()[0]
-    slug = "cpu" if dev.platform == "cpu" else (getattr(dev, "device_kind", "") or dev.platform).lower().replace(" ", "_")
-    out = pathlib.Path(args.out) / f"harness_stiffness_{slug}.json"
+    out = pathlib.Path(args.out) if args.out else results_path("harness_stiffness", device_kind())
     out.parent.mkdir(parents=True, exist_ok=True)
     from gait_mjx.io_atomic import write_text
 
