@@ -50,6 +50,10 @@ def fmt_pct(x: Any) -> str:
     return "–" if x is None else f"{x:+.1f} %"
 
 
+def _signed(x: float | None, digits: int) -> str:
+    return "–" if x is None else f"{x:+.{digits}f}"
+
+
 def _rng(v: Any) -> str:
     return "–" if not v else f"{v[0]:.1f} .. {v[1]:.1f}"
 
@@ -136,6 +140,13 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     for j in ("hip", "knee"):
         lim = METHOD["mass_robustness_max_increase_pct"][j]
         L.append(f"| {j} RMSE change under ±5 % link mass (worst subject) | < +{lim:g} % | {fmt_pct((worst.get('policy') or {}).get(j))} | {fmt_pct((worst.get('pd') or {}).get(j))} |")
+    worst_rad = rob.get("worst_change_rad_within_5pct") or {}
+    if worst_rad.get("policy"):
+        lim, ref = METHOD["mass_robustness_max_increase_pct"], METHOD["rmse_rad"]
+        L.append("| the same increase in rad (worst subject), hip / knee | "
+                 + " / ".join(f"< {lim[j] / 100 * ref[j][0]:.4f}" for j in ("hip", "knee")) + " (the method's % of its own RMSE) | "
+                 + " | ".join(" / ".join(_signed((worst_rad.get(c) or {}).get(j), 4) for j in ("hip", "knee")) for c in ("policy", "pd"))
+                 + " |")
     rp = results.get("robustness_perturbed") or {}
     if rp.get("subjects"):
         lim = METHOD["mass_robustness_max_increase_pct"]

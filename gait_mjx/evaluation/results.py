@@ -197,6 +197,7 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
 def _robustness(records, subjects, scales) -> dict[str, Any]:
     out: dict[str, Any] = {"mass_scales": list(scales), "subjects": {}}
     worst: dict[str, dict[str, float | None]] = {"policy": {}, "pd": {}}
+    worst_rad: dict[str, dict[str, float | None]] = {"policy": {}, "pd": {}}
     if len(scales) < 2:
         return out
     for s in subjects:
@@ -215,15 +216,25 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
                     "cycles_kept": m["cycles"]["kept"],
                 }
                 e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
+                e["change_rad"] = {j: _change_rad(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
                 row[str(float(k))] = e
                 _track_worst(worst[ctrl], k, e["change_pct"])
+                _track_worst(worst_rad[ctrl], k, e["change_rad"])
             out["subjects"][sid][ctrl] = row
     out["worst_change_pct_within_5pct"] = worst
+    out["worst_change_rad_within_5pct"] = worst_rad  # the same increase in rad (the method's % of its own 0.028 / 0.035)
     lim = M.METHOD["mass_robustness_max_increase_pct"]
     out["policy_within_method_bounds"] = {
         j: (None if worst["policy"].get(j) is None else bool(worst["policy"][j] < lim[j])) for j in ("hip", "knee")
     }
     return out
+
+
+def _change_rad(value: float | None, nominal: float | None) -> float | None:
+    """``value - nominal`` (rad; inf where ``value`` is, as ``change_pct``), None if either is unknown or the nominal not finite."""
+    if value is None or nominal is None or not np.isfinite(nominal):
+        return None
+    return float(value - nominal)
 
 
 def _track_worst(worst: dict[str, float | None], k: float, change_pct: dict[str, float | None]) -> None:

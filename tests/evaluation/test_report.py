@@ -49,6 +49,10 @@ def test_robustness_change_pct(results):
     assert r["0.95"]["change_pct"]["hip"] == pytest.approx(4.0, rel=1e-6)
     assert results["robustness"]["worst_change_pct_within_5pct"]["policy"]["hip"] == pytest.approx(6.0, rel=1e-6)
     assert results["robustness"]["policy_within_method_bounds"]["hip"] is True
+    # the same worst increase in rad: 6 % of the nominal hip RMSE, and the report prints it beside the method's allowance
+    nominal = results["subjects"]["a"]["policy"]["rmse_rad"]["hip"][0]
+    assert r["1.05"]["change_rad"]["hip"] == pytest.approx(0.06 * nominal, rel=1e-6)
+    assert results["robustness"]["worst_change_rad_within_5pct"]["policy"]["hip"] == pytest.approx(0.06 * nominal, rel=1e-6)
 
 
 def test_metrics_json_schema_and_report(results, tmp_path):
@@ -64,6 +68,9 @@ def test_metrics_json_schema_and_report(results, tmp_path):
         assert doc["subjects"]["a"][ctrl]["torque_rate_rms"]["all"] > 0
     text = md.read_text()
     assert "0.028 ± 0.003" in text and "0.035 ± 0.004" in text  # the method's numbers beside ours
+    worst_rad = results["robustness"]["worst_change_rad_within_5pct"]["policy"]["hip"]
+    assert "| the same increase in rad (worst subject), hip / knee | < 0.0022 / < 0.0035" in text
+    assert f"{worst_rad:+.4f} / " in text
     assert "| a | yes | policy |" in text and "| b | **no** | policy |" in text
 
 
