@@ -204,3 +204,38 @@ def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=c
         k = int(np.argmin([sum(e) for e in mine]))
         out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine))
     return out
+
+
+def learn_subjects(env, subject_indices, compiler=None) -> tuple[dict[int, FeedforwardResult], dict[str, float]]:
+    """The feedforward of each subject of ``env`` (a WalkerEnv with the feedforward on) in ``subject_indices``.
+
+    ILC (``learn_feedforward``) on each subject's nominal-mass walker of the MuJoCo C twin
+    (``env.feedforward_twin()``), from its deterministic phase-0 reset, in worker processes on a host with the
+    cores (``gait_mjx.envs.feedforward_workers``; ``GAIT_MJX_ILC_WORKERS``); then, with
+    ``control.feedforward_check_s`` > 0, every iteration on the MJX walker (``keep_best_on_mjx``, compiled by
+    ``compiler``, default ``compile_lowered``). Returns ({subject index: FeedforwardResult}, wall times in s of
+    the start states ``start_s`` (the reset's compile, mostly), the ILC ``ilc_s`` and the check ``check_s``,
+    its compile included)."""
+    import time
+
+    from gait_mjx.envs.feedforward_workers import learn_feedforward_jobs
+
+    ctl = env.config.control
+    todo = list(subject_indices)
+    timing: dict[str, float] = {}
+    twin = env.feedforward_twin()
+    t0 = time.monotonic()
+    nominal = [env.nominal_combination(i) for i in todo]
+    starts = list(zip(nominal, env.feedforward_start_states(nominal, twin)))  # (nominal combination, its start state)
+    timing["start_s"] = time.monotonic() - t0
+    t0 = time.monotonic()
+    results = learn_feedforward_jobs(
+        twin, starts, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
+        seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s)
+    timing["ilc_s"] = time.monotonic() - t0
+    if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
+        t0 = time.monotonic()
+        results = keep_best_on_mjx(env, [(c, st, res) for (c, st), res in zip(starts, results)], ctl.feedforward_check_s,
+                                   ctl.feedforward_transient_s, compiler or compile_lowered)
+        timing["check_s"] = time.monotonic() - t0
+    return dict(zip(todo, results)), timing

@@ -87,7 +87,6 @@ adapts while walking, by feedback-error learning on the PD torque at every physi
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import Callable, Mapping, Sequence
 
 import jax
@@ -300,50 +299,25 @@ class WalkerEnv(Env):
         return [self.nominal_combination(i) for i in subject_indices for _ in range(n)]
 
     def _learn_feedforward(self, known: dict[str, np.ndarray], compiler: Callable | None = None) -> None:
-        """ILC per subject on its nominal-mass walker (MuJoCo C twin), from the deterministic phase-0 reset, in
-        worker processes on a host with the cores (``gait_mjx.envs.feedforward_workers``; ``GAIT_MJX_ILC_WORKERS``);
-        subjects in ``known`` take those coefficients instead (checked for shape)."""
-        from gait_mjx.envs.feedforward_workers import learn_feedforward_jobs
-
+        """Every subject's feedforward into its walkers: ``feedforward.learn_subjects`` (ILC on the nominal walker,
+        the MJX check) for the subjects not in ``known``; those in it take its coefficients (checked for shape)."""
         shape = (self._n_act, 2 * self.config.control.feedforward_harmonics + 1)
         for sid, ff in known.items():
             if np.shape(ff) != shape or not np.all(np.isfinite(ff)):
                 raise EnvConfigError(f"WalkerEnv: feedforward of subject {sid!r} must be finite with shape {shape} "
                                      f"(control.feedforward_harmonics), got {np.shape(ff)}")
         todo = [i for i, s in enumerate(self.subjects) if s.subject_id not in known]
-        for i, subj in enumerate(self.subjects):
-            if subj.subject_id in known:
-                ff = jnp.asarray(known[subj.subject_id], jnp.float32)
-                for c in [c for c, (si, _) in enumerate(self.combinations) if si == i]:
-                    self._sys_list[c] = self._sys_list[c].replace(ff_coeffs=ff)
-        self.sys = self._sys_list[0]
-        if not todo:
-            return
-        ctl = self.config.control
-        twin = self.feedforward_twin()
-        t0 = time.monotonic()
-        nominal = [self.nominal_combination(i) for i in todo]
-        # subject index -> (nominal combination, its deterministic phase-0 start state)
-        starts = dict(zip(todo, zip(nominal, self.feedforward_start_states(nominal, twin))))
-        self.feedforward_timing_s["start_s"] = time.monotonic() - t0  # the reset's compile, mostly
-        t0 = time.monotonic()  # the subjects' ILCs, in worker processes where there are cores for them
-        results = learn_feedforward_jobs(
-            twin, [starts[i] for i in todo], ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
-            seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s)
-        learnt = {i: (*starts[i], res) for i, res in zip(todo, results)}  # i -> (nominal, start state, FeedforwardResult)
-        self.feedforward_timing_s["ilc_s"] = time.monotonic() - t0
-        if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
-            from gait_mjx.envs.feedforward import compile_lowered, keep_best_on_mjx
+        learnt = {i: known[s.subject_id] for i, s in enumerate(self.subjects) if s.subject_id in known}
+        if todo:
+            from gait_mjx.envs.feedforward import learn_subjects
 
-            t0 = time.monotonic()
-            kept = keep_best_on_mjx(self, [learnt[i] for i in todo], ctl.feedforward_check_s, ctl.feedforward_transient_s,
-                                    compiler or compile_lowered)
-            learnt = {i: (learnt[i][0], learnt[i][1], res) for i, res in zip(todo, kept)}
-            self.feedforward_timing_s["check_s"] = time.monotonic() - t0  # its compile included
-        for i in todo:
-            res = learnt[i][2]
-            self.feedforward_results[self.subjects[i].subject_id] = res
-            ff = jnp.asarray(res.coeffs, jnp.float32)
+            results, timing = learn_subjects(self, todo, compiler)
+            self.feedforward_timing_s.update(timing)
+            for i, res in results.items():
+                self.feedforward_results[self.subjects[i].subject_id] = res
+                learnt[i] = res.coeffs
+        for i, ff in learnt.items():
+            ff = jnp.asarray(ff, jnp.float32)
             for c in [c for c, (si, _) in enumerate(self.combinations) if si == i]:
                 self._sys_list[c] = self._sys_list[c].replace(ff_coeffs=ff)
         self.sys = self._sys_list[0]
