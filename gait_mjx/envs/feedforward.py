@@ -23,7 +23,9 @@ can go different ways in them: for held-out subject 2014031 the C twin's best it
 0.011 rad in C and puts the MJX walker into a forward-leaning, toe-walking gait (0.26 rad) after ~4 s.
 With ``control.feedforward_check_s`` > 0, ``check_on_mjx`` runs every iteration's feedforward on the MJX
 walker itself (one batched rollout of all subjects x iterations) and the best there is kept (iteration 0,
-plain PD, is a candidate, so the kept one is never worse than PD on that rollout either).
+plain PD, is a candidate, so the kept one is never worse than PD on that rollout by more than
+``CHECK_TIE_FRACTION``): of the iterations within 5 % of the best there, the one the C twin scores lowest,
+so that the choice does not hang on a batch-size-dependent rounding of a sensitive gait.
 """
 
 from __future__ import annotations
@@ -191,17 +193,39 @@ def lower_check_keyed(env, combinations, start_shape, seconds: float, transient_
     return program.lower(sys_v, state0), check_key(env, combinations, seconds, transient_s, sys_v, state0)
 
 
-def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=compile_lowered) -> list[FeedforwardResult]:
+# MJX scores within this fraction of the best on the MJX walker count as equal, and the C twin ranks them: a gait
+# near two attractors scores differently in batches of another size (2014001's iterations 7 and 8: 0.0197 / 0.0195
+# with the five default subjects, 0.0195 / 0.0196 beside one other subject; hip + knee RMSE, rad), while the C
+# twin runs one walker alone. The gait changes the check is for cost 2-30 x, far outside it.
+CHECK_TIE_FRACTION = 0.05
+
+
+def pick_candidate(check_rmse, twin_rmse, tie_fraction: float = CHECK_TIE_FRACTION) -> int:
+    """The kept candidate: of those whose hip + knee RMSE on the MJX walker (``check_rmse``, [(hip, knee)] per
+    candidate) is within ``tie_fraction`` of the lowest there, the one with the lowest on the C twin
+    (``twin_rmse``, the same), the first of equals. Without a finite MJX score, candidate 0 (plain PD)."""
+    mjx = np.asarray([sum(e) for e in check_rmse], np.float64)
+    finite = np.isfinite(mjx)
+    if not finite.any():
+        return 0
+    near = np.flatnonzero(finite & (mjx <= mjx[finite].min() * (1.0 + tie_fraction)))
+    twin = np.asarray([sum(twin_rmse[k]) for k in near], np.float64)
+    return int(near[int(np.argmin(np.where(np.isnan(twin), np.inf, twin)))])
+
+
+def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=compile_lowered,
+                     tie_fraction: float = CHECK_TIE_FRACTION) -> list[FeedforwardResult]:
     """``learnt``: ``(combination, start_state, FeedforwardResult)`` per walker. Every candidate of every result
     runs in one ``check_on_mjx`` rollout on its walker from its start; each result comes back keeping the
-    candidate with the lowest hip + knee RMSE there (the first of equals), with ``check_rmse_rad`` filled in."""
+    candidate ``pick_candidate`` chooses (the lowest hip + knee RMSE there, near-equals ranked by the C twin),
+    with ``check_rmse_rad`` filled in."""
     slots = [(w, k) for w, (_, _, res) in enumerate(learnt) for k in range(len(res.candidates))]
     err = check_on_mjx(env, [learnt[w][0] for w, _ in slots], [learnt[w][1] for w, _ in slots],
                        np.stack([learnt[w][2].candidates[k] for w, k in slots]), seconds, transient_s, compiler)
     out = []
     for w, (_, _, res) in enumerate(learnt):
         mine = [tuple(float(x) for x in err[j]) for j, (sw, _) in enumerate(slots) if sw == w]
-        k = int(np.argmin([sum(e) for e in mine]))
+        k = pick_candidate(mine, res.rmse_rad, tie_fraction)
         out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine))
     return out
 

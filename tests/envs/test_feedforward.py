@@ -9,6 +9,7 @@ from gait_mjx.config import apply_overrides
 from gait_mjx.control.pd import ControlConfigError
 from gait_mjx.data.fourier import fourier_eval, fourier_eval_np
 from gait_mjx.data.reference import default_reference_path, load_references
+from gait_mjx.envs.feedforward import pick_candidate
 from gait_mjx.envs.walker_env import WalkerEnv
 from gait_mjx.evaluation.rollouts import per_slot_feedforward
 from gait_mjx.training.config import rehab_env_config
@@ -30,12 +31,31 @@ def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
     assert res.candidates.shape == (5, 4, 2 * cfg.control.feedforward_harmonics + 1)
     np.testing.assert_array_equal(res.candidates[0], 0.0)  # iteration 0 is plain PD
     assert len(res.check_rmse_rad) == 5 and np.all(np.isfinite(res.check_rmse_rad))
-    assert res.best_iteration == int(np.argmin([sum(e) for e in res.check_rmse_rad]))
+    assert res.best_iteration == pick_candidate(res.check_rmse_rad, res.rmse_rad)
+    assert sum(res.check_rmse_rad[res.best_iteration]) <= 1.05 * min(sum(e) for e in res.check_rmse_rad)
     np.testing.assert_array_equal(np.asarray(env.combination_sys(0).ff_coeffs), res.candidates[res.best_iteration].astype(np.float32))
     # one model in two engines: on this steady gait they agree (measured: within 1 %)
     np.testing.assert_allclose(np.asarray(res.check_rmse_rad), np.asarray(res.rmse_rad), rtol=0.1)
     assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.48
     assert set(env.feedforward_timing_s) == {"start_s", "ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
+
+
+def test_pick_candidate_keeps_the_mjx_best_and_lets_the_twin_rank_near_equals():
+    inf = float("inf")
+    # a gait change on the MJX walker (candidate 2: best on the twin, 3 x worse in MJX) is never kept
+    assert pick_candidate([(0.02, 0.01), (0.010, 0.008), (0.05, 0.04)], [(0.02, 0.01), (0.011, 0.009), (0.005, 0.004)]) == 1
+    # 2014001's iterations 7 and 8 (measured, hip / knee): 0.4 % apart in MJX in one batch, the other way in
+    # another; the C twin prefers 8 both times
+    check_a = [(0.03, 0.02), (0.00968, 0.00980), (0.00978, 0.00977)]
+    check_b = [(0.03, 0.02), (0.00985, 0.00984), (0.00974, 0.00974)]
+    twin = [(0.06, 0.025), (0.00933, 0.00979), (0.00929, 0.00972)]
+    assert pick_candidate(check_a, twin) == pick_candidate(check_b, twin) == 2
+    assert pick_candidate(check_a, twin, tie_fraction=0.0) == 1  # the MJX best alone
+    # fell on the MJX walker (inf) is never near; nothing finite: plain PD
+    assert pick_candidate([(0.02, 0.01), (inf, inf)], [(0.02, 0.01), (0.001, 0.001)]) == 0
+    assert pick_candidate([(inf, inf), (inf, inf)], [(0.02, 0.01), (0.001, 0.001)]) == 0
+    # a twin that fell (inf) on a near-equal loses to one that did not
+    assert pick_candidate([(0.010, 0.010), (0.0101, 0.0100)], [(inf, inf), (0.02, 0.02)]) == 1
 
 
 def test_a_feedforward_that_breaks_the_rollout_scores_inf(ff_env):
