@@ -104,6 +104,9 @@ def _check_program(env, axes, n: int, steps: int, skip: int):
     zero = jnp.zeros((n, env.action_size), jnp.float32)
 
     def run(sys_v, state):
+        if env.uses_feedforward_adaptation:  # each slot adapts from its candidate, as the env's reset starts from the kept one
+            state = state.replace(info={**state.info, "ff_adapt": sys_v.ff_coeffs.astype(jnp.float32)})
+
         def body(carry, t):
             st, fell, sq = carry
             ns = jax.vmap(env.step_with_sys, in_axes=(axes, 0, 0))(sys_v, st, zero)

@@ -40,6 +40,19 @@ def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
     assert set(env.feedforward_timing_s) == {"start_s", "ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
 
 
+def test_an_adapting_feedforward_is_checked_on_mjx_from_each_candidate():
+    # the check's starts are the ILC twin's resets (no adaptation state); the adapting env must still build
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=2", "control.feedforward_window_s=3",
+                                               "control.feedforward_transient_s=1", "control.feedforward_check_s=3",
+                                               "control.feedforward_adapt_per_cycle=0.25"])
+    env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
+    res = env.feedforward_results["2014015"]
+    assert len(res.check_rmse_rad) == 3 and np.all(np.isfinite(res.check_rmse_rad))
+    assert sum(res.check_rmse_rad[res.best_iteration]) < sum(res.check_rmse_rad[0])  # the ILC still pays with adaptation
+    state = env.reset(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(np.asarray(state.info["ff_adapt"]), res.candidates[res.best_iteration].astype(np.float32))
+
+
 def test_pick_candidate_keeps_the_mjx_best_and_lets_the_twin_rank_near_equals():
     inf = float("inf")
     # a gait change on the MJX walker (candidate 2: best on the twin, 3 x worse in MJX) is never kept
