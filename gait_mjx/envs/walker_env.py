@@ -134,6 +134,7 @@ class WalkerSys:
     body_mass_kg: jax.Array  # of the (scaled) model
     height_coeffs: jax.Array  # [3, 2H+1] Fourier coefficients of (hip, ankle_r, ankle_l) heights used by the reward
     ff_coeffs: jax.Array  # [n_act, 2H_ff+1] feedforward torque of the phase (N*m; gait_mjx.envs.feedforward), 0 if off
+    ff_adapt_per_cycle: jax.Array  # online adaptation's gain per stride (control.feedforward_adapt_per_cycle; 0 = held fixed)
     kp: jax.Array  # [n_act] PD stiffness (N*m/rad), actuator order
     kd: jax.Array  # [n_act] PD damping (N*m*s/rad)
     torque_limit_nm: jax.Array  # [n_act] symmetric torque limit (N*m)
@@ -234,6 +235,7 @@ class WalkerEnv(Env):
                 body_mass_kg=jnp.asarray(float(self.mj_models[c].body_mass.sum()), jnp.float32),
                 height_coeffs=jnp.asarray(hcoeffs[c], jnp.float32),
                 ff_coeffs=jnp.zeros((self._n_act, 2 * config.control.feedforward_harmonics + 1), jnp.float32),
+                ff_adapt_per_cycle=jnp.asarray(config.control.feedforward_adapt_per_cycle, jnp.float32),
                 kp=kp, kd=kd, torque_limit_nm=limit,
             )
             for c, (i, k) in enumerate(self.combinations)
@@ -633,7 +635,7 @@ class WalkerEnv(Env):
         d0 = state.pipeline_state
         adapting = self.uses_feedforward_adaptation
         ff0 = state.info["ff_adapt"] if adapting else None
-        step_size = adapt_step_size(cfg.control.feedforward_adapt_per_cycle, self._phys_dt, sys.ref.stride_time_s)
+        step_size = adapt_step_size(sys.ff_adapt_per_cycle, self._phys_dt, sys.ref.stride_time_s)  # 0 where the slot's feedforward is off
         tau_hold, fb_hold = self._torque(sys, d0, phase0, action, ff0)
 
         def substep(carry, j):

@@ -193,7 +193,8 @@ def per_slot(sys_v, in_axes, **leaves):
 
 
 def per_slot_feedforward(sys_v, in_axes, ff_on):
-    """``sys_v`` with its feedforward coefficients scaled per slot by ``ff_on`` [N] (0 = off), batched."""
+    """``sys_v`` with its feedforward coefficients and its online adaptation's gain scaled per slot by ``ff_on``
+    [N] (0 = off: plain PD, which must not learn a feedforward online either), batched."""
     import jax
     import jax.numpy as jnp
 
@@ -201,7 +202,9 @@ def per_slot_feedforward(sys_v, in_axes, ff_on):
     if in_axes is None:
         in_axes = jax.tree.map(lambda _: None, sys_v)
     ff = sys_v.ff_coeffs if in_axes.ff_coeffs == 0 else jnp.broadcast_to(sys_v.ff_coeffs, (n,) + sys_v.ff_coeffs.shape)
-    return sys_v.replace(ff_coeffs=ff * ff_on[:, None, None]), in_axes.replace(ff_coeffs=0)
+    gain = sys_v.ff_adapt_per_cycle if in_axes.ff_adapt_per_cycle == 0 else jnp.broadcast_to(sys_v.ff_adapt_per_cycle, (n,))
+    return (sys_v.replace(ff_coeffs=ff * ff_on[:, None, None], ff_adapt_per_cycle=gain * ff_on),
+            in_axes.replace(ff_coeffs=0, ff_adapt_per_cycle=0))
 
 
 def masked_actions(actions, mask):

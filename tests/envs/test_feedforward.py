@@ -40,12 +40,17 @@ def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
     assert set(env.feedforward_timing_s) == {"start_s", "ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
 
 
-def test_an_adapting_feedforward_is_checked_on_mjx_from_each_candidate():
-    # the check's starts are the ILC twin's resets (no adaptation state); the adapting env must still build
+@pytest.fixture(scope="module")
+def adapt_env():
     cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=2", "control.feedforward_window_s=3",
                                                "control.feedforward_transient_s=1", "control.feedforward_check_s=3",
                                                "control.feedforward_adapt_per_cycle=0.25"])
-    env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
+    return WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
+
+
+def test_an_adapting_feedforward_is_checked_on_mjx_from_each_candidate(adapt_env):
+    # the check's starts are the ILC twin's resets (no adaptation state); the adapting env must still build
+    env = adapt_env
     res = env.feedforward_results["2014015"]
     assert len(res.check_rmse_rad) == 3 and np.all(np.isfinite(res.check_rmse_rad))
     assert sum(res.check_rmse_rad[res.best_iteration]) < sum(res.check_rmse_rad[0])  # the ILC still pays with adaptation
@@ -109,6 +114,20 @@ def test_plain_pd_slots_of_a_rollout_have_no_feedforward(ff_env):
     assert axes.ff_coeffs == 0 and sys_v.ff_coeffs.shape[0] == 3
     np.testing.assert_array_equal(np.asarray(sys_v.ff_coeffs[1]), 0.0)
     np.testing.assert_array_equal(np.asarray(sys_v.ff_coeffs[2]), np.asarray(sys1.ff_coeffs))
+
+
+def test_plain_pd_slots_do_not_adapt_a_feedforward_online(adapt_env):
+    env = adapt_env
+    sys1 = env.combination_sys(0)
+    sys_v, axes = per_slot_feedforward(sys1, jax.tree.map(lambda _: None, sys1), jnp.asarray([1.0, 0.0]))
+    np.testing.assert_array_equal(np.asarray(sys_v.ff_adapt_per_cycle), [0.25, 0.0])
+    state = jax.vmap(env.reset_with_sys, in_axes=(axes, 0))(sys_v, jax.random.split(jax.random.PRNGKey(0), 2))
+    step = jax.jit(jax.vmap(env.step_with_sys, in_axes=(axes, 0, 0)))
+    for _ in range(30):
+        state = step(sys_v, state, jnp.zeros((2, env.action_size)))
+    ff = np.asarray(state.info["ff_adapt"])
+    assert np.abs(ff[0] - np.asarray(sys1.ff_coeffs)).max() > 1e-3  # the feedforward slot adapts
+    np.testing.assert_array_equal(ff[1], 0.0)  # plain PD stays plain PD
 
 
 @pytest.mark.parametrize("override", ["control.feedforward_gain=0", "control.feedforward_iterations=-1",
