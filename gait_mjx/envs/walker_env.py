@@ -78,10 +78,11 @@ Feedforward (``control.feedforward_iterations`` > 0): a torque of the gait phase
 ``WalkerSys.ff_coeffs`` (Fourier, N*m), learnt when the env is built by iterative learning control on the
 MuJoCo C twin (``gait_mjx.envs.feedforward``) and added to PD: torque = clip(PD + ff(phase) + residual).
 With ``control.feedforward_check_s`` > 0 the kept ILC iteration is the one that tracks best on this MJX
-walker itself (``check_on_mjx``, one batched rollout), not on the C twin. With
-``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the feedforward also
-adapts while walking, by feedback-error learning on the PD torque at every physics step
-(``gait_mjx.control.adaptation``), from the ILC's at every reset.
+walker itself (``check_on_mjx``, one batched rollout; near-equals there ranked by the C twin), not on the C
+twin alone. With ``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the
+feedforward also adapts while walking, by feedback-error learning on the PD torque at every physics step
+(``gait_mjx.control.adaptation``), from the ILC's at every reset, at the walker's own gain
+``WalkerSys.ff_adapt_per_cycle`` (0 on the plain-PD slots of a batched rollout).
 """
 
 from __future__ import annotations
