@@ -10,7 +10,10 @@ scores every iteration here), and every iteration (0 = plain PD ... the last) ru
 feedforward with a zero residual on the MuJoCo C twin from the deterministic phase-0 reset: hip / knee RMSE
 after 3 s, the torque-rate RMS of the applied torque (control-rate samples, as ``gait-mjx eval``) in all and
 per joint, and for the kept (last-best) iteration the rate of its feedforward part and of its feedback part
-(applied minus feedforward at the control step's phase).
+(applied minus feedforward at the control step's phase). ``--filter-hz 30,15,8`` adds, for plain PD and the kept
+iteration, the rate of the same applied torque after a causal first-order low-pass at each cutoff (offline, at
+the control rate: would an actuator's or a command filter's bandwidth, the same for both controllers, put PD +
+feedforward below plain PD's rate?).
 
 Writes experiments/results/rate_tradeoff_<device>.json.
 """
@@ -45,13 +48,31 @@ def rate_rms(x, dt: float, axis=None) -> object:
     return np.sqrt(np.mean((np.diff(x, axis=0) / dt) ** 2, axis=axis))
 
 
+def lowpass_first_order(x, dt: float, cutoff_hz: float):
+    """Causal first-order low-pass of ``x`` [T, ...] sampled every ``dt`` s (y[0] = x[0])."""
+    import numpy as np
+
+    b = 1.0 - np.exp(-dt * 2.0 * np.pi * cutoff_hz)
+    y = np.array(x, dtype=float)
+    for n in range(1, len(y)):
+        y[n] = y[n - 1] + b * (y[n] - y[n - 1])
+    return y
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", action="append", default=[], help="NAME=KEY=VALUE[;KEY=VALUE...] env overrides")
     ap.add_argument("--subjects", nargs="+", default=None, help="subject ids (default: the shipped default set)")
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--filter-hz", default="", help="comma-separated cutoffs (Hz) of an offline first-order low-pass")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
+    try:
+        cutoffs = [float(f) for f in args.filter_hz.split(",") if f.strip()]
+    except ValueError:
+        raise SystemExit(f"--filter-hz: expected comma-separated cutoffs in Hz, got {args.filter_hz!r}")
+    if any(not (0 < f < float("inf")) for f in cutoffs):
+        raise SystemExit(f"--filter-hz: cutoffs must be > 0 Hz, got {args.filter_hz!r}")
 
     import numpy as np
 
@@ -65,7 +86,7 @@ def main(argv=None) -> int:
     subjects = load_references(default_reference_path(), args.subjects)
     variants = [("nominal", [])] + [parse_variant(v) for v in args.variant]
     doc = {"started": datetime.datetime.now().isoformat(timespec="seconds"), "device": device_kind(),
-           "seconds": args.seconds, "transient_s": TRANSIENT_S, "variants": []}
+           "seconds": args.seconds, "transient_s": TRANSIENT_S, "filter_hz": cutoffs, "variants": []}
     for name, overrides in variants:
         cfg = apply_overrides(rehab_env_config(), overrides + ["control.feedforward_check_s=0"])
         t0 = time.monotonic()
@@ -81,6 +102,9 @@ def main(argv=None) -> int:
                 iters.append({"iteration": k, "hip_rmse_rad": hip, "knee_rmse_rad": knee, "stayed_up": ok,
                               "torque_rate_rms_nm_per_s": float(rate_rms(tau, env.dt)),
                               "torque_rate_rms_per_joint_nm_per_s": [float(x) for x in rate_rms(tau, env.dt, axis=0)]})
+                if cutoffs and k in (0, res.best_iteration):
+                    iters[-1]["filtered_torque_rate_rms_nm_per_s"] = {
+                        f"{f:g}": float(rate_rms(lowpass_first_order(tau, env.dt, f), env.dt)) for f in cutoffs}
                 if k == res.best_iteration and k > 0:
                     ff = np.stack([fourier_eval_np(cand, p)[0] for p in phases])
                     kept_split = {"feedforward_rate_per_joint_nm_per_s": [float(x) for x in rate_rms(ff, env.dt, axis=0)],
@@ -95,6 +119,9 @@ def main(argv=None) -> int:
             print(f"{name:10s} {subj.subject_id}: PD {iters[0]['hip_rmse_rad']:.4f}/{iters[0]['knee_rmse_rad']:.4f} {pd_rate:.0f} N*m/s; "
                   f"kept {res.best_iteration}: {kept['hip_rmse_rad']:.4f}/{kept['knee_rmse_rad']:.4f} {kept['torque_rate_rms_nm_per_s']:.0f}; "
                   f"iterations below PD's rate: {row['iterations_below_pd_rate']}", flush=True)
+            if cutoffs:
+                pf, kf = iters[0]["filtered_torque_rate_rms_nm_per_s"], kept.get("filtered_torque_rate_rms_nm_per_s", {})
+                print("           filtered rate PD / kept: " + ", ".join(f"{f} Hz {pf[f]:.0f} / {kf.get(f, pf[f]):.0f}" for f in pf), flush=True)
         doc["variants"].append({"name": name, "overrides": overrides, "elapsed_s": round(time.monotonic() - t0, 1), "subjects": rows})
     doc["command"] = " ".join(["experiments/rate_tradeoff.py"] + (argv if argv is not None else sys.argv[1:]))
     write_results(doc, args.out, "rate_tradeoff", device_kind())
