@@ -107,8 +107,9 @@ def rehab_env_config() -> WalkerEnvConfig:
 
     * PD gains Kp 1200 / 800 N*m/rad, Kd 40 / 20 N*m*s/rad (hip / knee; 4 x and 2 x the env's): the best plain
       PD of ``gait-mjx sweep --kp-scales 1 2 4 --kd-scales 1 2`` on this rig (lowest RMSE, no fall, every
-      cycle a stride; docs/envs.md), so that the residual is measured against the stiffest PD that tracks
-      best, not a weakened one.
+      cycle a stride), the edge of that grid. A wider sweep (Kp up to x96) tracks closer the stiffer it is,
+      only rougher, with no optimum: the comparison against plain PD at equal torque rate is in docs/envs.md
+      ("Plain PD over a wider gain grid", experiments/pd_pareto.py).
     * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
       MuJoCo C twin (gait_mjx/envs/feedforward.py): 4 harmonics, ILC gain 0.25, 8 iterations of 10 s each
       scored after 3 s. PD + feedforward alone is 77 % / 64 % (hip / knee) below plain PD at plain PD's
