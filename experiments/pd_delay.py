@@ -1,0 +1,169 @@
+"""Does a sensing delay bound plain PD's best gains? Plain PD over Kp scales and delays on the MuJoCo C twin.
+
+    JAX_PLATFORMS=cpu .venv/bin/python experiments/pd_delay.py [--kp-scales 1 2 4 8 16] [--kd-scales 0.5 1 2]
+        [--delays-ms 0 2 4 10] [--subjects ID ...] [--seconds 15] [--out FILE]
+
+On the simulated walker plain PD tracks closer the stiffer it is, with no optimum (docs/envs.md, "Plain PD over a
+wider gain grid"): the simulation measures joint angles and rates exactly and at once. A robot reads them through
+encoders and a bus, some milliseconds late. Here the PD law of the env (``gait_mjx.envs.mujoco_c.CWalker``, the
+named configs' rig, no feedforward, zero residual) acts on the joint angles and rates of ``delay`` physics steps
+earlier (2 ms each); the scales multiply the shipped gains (Kp 1200 / 800, Kd 40 / 20). Per delay and gain: hip /
+knee RMSE after 3 s, the torque-rate RMS (control-rate samples, as ``gait-mjx eval``), whether the walker stayed
+up; then per delay the gain pair with the lowest hip + knee RMSE among those where every subject stayed up, without
+chatter (mean torque-rate RMS under 3 x that of the shipped gains without delay). Writes
+experiments/results/pd_delay_<device>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import datetime
+import pathlib
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from experiments._common import device_kind, write_results  # noqa: E402
+
+TRANSIENT_S = 3.0
+CHATTER_FACTOR = 3.0
+
+
+def delayed_walker_class():
+    """A ``CWalker`` whose control law reads the joint angles and rates of ``delay_steps`` physics steps earlier."""
+    import numpy as np
+
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    class DelayedCWalker(CWalker):
+        def __init__(self, env, combination: int, delay_steps: int):
+            super().__init__(env, combination)
+            self.delay_steps = int(delay_steps)
+            self._past = collections.deque(maxlen=self.delay_steps + 1)
+
+        def set_state(self, state) -> None:
+            super().set_state(state)
+            self._past.clear()
+            for _ in range(self.delay_steps + 1):  # before the start, the sensors read the start
+                self._past.append((self.data.qpos.copy(), self.data.qvel.copy()))
+
+        def step_torque(self, tau) -> None:
+            super().step_torque(tau)
+            self._past.append((self.data.qpos.copy(), self.data.qvel.copy()))
+
+        def _torque(self, phase, action):
+            d = self.data
+            now = d.qpos.copy(), d.qvel.copy()
+            d.qpos[:], d.qvel[:] = self._past[0]  # what the sensors report now: the state delay_steps ago
+            try:
+                return super()._torque(phase, action)
+            finally:
+                d.qpos[:], d.qvel[:] = now
+
+    return DelayedCWalker
+
+
+def rollout(env, walker_cls, combination: int, start, delay_steps: int, seconds: float) -> dict:
+    import numpy as np
+
+    zero = np.zeros(env.action_size)
+    hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
+    w = walker_cls(env, combination, delay_steps)
+    w.set_state(start)
+    steps, skip = int(round(seconds / env.dt)), int(round(TRANSIENT_S / env.dt))
+    taus, errs = [], []
+    leg = float(env.combination_sys(combination).leg_length_m)
+    ok = True
+    for t in range(steps):
+        tau = w.control_step(zero)
+        if not (np.all(np.isfinite(w.data.qpos)) and w.data.qpos[1] > 0.5 * leg):
+            ok = False
+            break
+        if t >= skip:
+            taus.append(tau)
+            errs.append(w.data.qpos[hk] - w.reference_q()[hr])
+    if not ok:
+        return {"stayed_up": False, "hip_rmse_rad": None, "knee_rmse_rad": None, "torque_rate_rms_nm_per_s": None}
+    e, tau = np.asarray(errs), np.asarray(taus)
+    rm = np.sqrt(np.mean(e**2, axis=0))
+    return {"stayed_up": True, "hip_rmse_rad": float(np.mean(rm[[0, 2]])), "knee_rmse_rad": float(np.mean(rm[[1, 3]])),
+            "torque_rate_rms_nm_per_s": float(np.sqrt(np.mean((np.diff(tau, axis=0) / env.dt) ** 2)))}
+
+
+def best_per_delay(rows: list[dict], reference_rate: float) -> dict:
+    """Per delay (ms) the (Kp, Kd) scales whose mean hip + knee RMSE is lowest among those where every subject stayed up
+    and the mean torque rate is under CHATTER_FACTOR x ``reference_rate``."""
+    by = collections.defaultdict(list)
+    for r in rows:
+        by[(r["delay_ms"], r["kp_scale"], r["kd_scale"])].append(r)
+    best = {}
+    for (delay, kp, kd), rs in sorted(by.items()):
+        if not all(r["stayed_up"] for r in rs):
+            continue
+        rate = sum(r["torque_rate_rms_nm_per_s"] for r in rs) / len(rs)
+        err = sum(r["hip_rmse_rad"] + r["knee_rmse_rad"] for r in rs) / len(rs)
+        if rate >= CHATTER_FACTOR * reference_rate:
+            continue
+        if delay not in best or err < best[delay]["hip_plus_knee_rmse_rad"]:
+            best[delay] = {"kp_scale": kp, "kd_scale": kd, "hip_plus_knee_rmse_rad": err, "torque_rate_rms_nm_per_s": rate}
+    return best
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kp-scales", type=float, nargs="+", default=[1, 2, 4, 8, 16])
+    ap.add_argument("--kd-scales", type=float, nargs="+", default=[0.5, 1, 2], help="factors on the shipped Kd")
+    ap.add_argument("--delays-ms", type=float, nargs="+", default=[0, 2, 4, 10])
+    ap.add_argument("--subjects", nargs="+", default=None)
+    ap.add_argument("--seconds", type=float, default=15.0)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    if any(not (k > 0) for k in args.kp_scales + args.kd_scales) or any(not (d >= 0) for d in args.delays_ms):
+        raise SystemExit("--kp-scales and --kd-scales must be > 0 and --delays-ms >= 0")
+
+    from gait_mjx.config import apply_overrides
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.training.config import rehab_env_config
+
+    t0 = time.monotonic()
+    subjects = load_references(default_reference_path(), args.subjects)
+    base = rehab_env_config()
+    c = base.control
+    walker_cls = delayed_walker_class()
+    rows = []
+    for kp, kd in [(kp, kd) for kp in args.kp_scales for kd in args.kd_scales]:
+        cfg = apply_overrides(base, [f"control.kp_hip={c.kp_hip * kp}", f"control.kp_knee={c.kp_knee * kp}",
+                                     f"control.kd_hip={c.kd_hip * kd}", f"control.kd_knee={c.kd_knee * kd}",
+                                     "control.feedforward_iterations=0", "control.feedforward_check_s=0"])
+        env = WalkerEnv(cfg, subjects, (1.0,))
+        starts = env.feedforward_start_states(range(len(subjects)))
+        for delay_ms in args.delays_ms:
+            steps = int(round(delay_ms / 1000.0 / env.physics_dt))
+            for i, s in enumerate(subjects):
+                r = rollout(env, walker_cls, i, starts[i], steps, args.seconds)
+                rows.append({"subject": s.subject_id, "kp_scale": kp, "kd_scale": kd, "delay_ms": delay_ms,
+                             "delay_physics_steps": steps, **r})
+            rs = [r for r in rows if r["kp_scale"] == kp and r["kd_scale"] == kd and r["delay_ms"] == delay_ms]
+            up = [r for r in rs if r["stayed_up"]]
+            msg = (f"{sum(r['hip_rmse_rad'] for r in up) / len(up):.4f} / {sum(r['knee_rmse_rad'] for r in up) / len(up):.4f} rad, "
+                   f"{sum(r['torque_rate_rms_nm_per_s'] for r in up) / len(up):.0f} N*m/s") if up else "-"
+            print(f"Kp x{kp:g} Kd x{kd:g}, delay {delay_ms:g} ms: {len(up)} of {len(rs)} up; {msg}", flush=True)
+    ref = [r for r in rows if r["kp_scale"] == 1 and r["kd_scale"] == 1 and r["delay_ms"] == 0 and r["stayed_up"]]
+    ref_rate = sum(r["torque_rate_rms_nm_per_s"] for r in ref) / len(ref) if ref else float("inf")
+    doc = {"started": datetime.datetime.now().isoformat(timespec="seconds"), "device": device_kind(),
+           "seconds": args.seconds, "transient_s": TRANSIENT_S, "base_gains": {"kp_hip": c.kp_hip, "kd_hip": c.kd_hip,
+           "kp_knee": c.kp_knee, "kd_knee": c.kd_knee}, "chatter_factor": CHATTER_FACTOR, "reference_rate_nm_per_s": ref_rate,
+           "rows": rows, "best_per_delay_ms": best_per_delay(rows, ref_rate), "elapsed_s": round(time.monotonic() - t0, 1),
+           "command": " ".join(["experiments/pd_delay.py"] + (argv if argv is not None else sys.argv[1:]))}
+    for d, b in doc["best_per_delay_ms"].items():
+        print(f"delay {d:g} ms: best Kp x{b['kp_scale']:g} Kd x{b['kd_scale']:g} ({b['hip_plus_knee_rmse_rad']:.4f} rad hip + knee, {b['torque_rate_rms_nm_per_s']:.0f} N*m/s)")
+    write_results(doc, args.out, "pd_delay", device_kind())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
