@@ -5,12 +5,13 @@
 
 On the simulated walker plain PD tracks closer the stiffer it is, with no optimum (docs/envs.md, "Plain PD over a
 wider gain grid"): the simulation measures joint angles and rates exactly and at once. A robot reads them through
-encoders and a bus, some milliseconds late. Here the PD law of the env (``gait_mjx.envs.mujoco_c.CWalker``, the
-named configs' rig, no feedforward, zero residual) acts on the joint angles and rates of ``delay`` physics steps
-earlier (2 ms each); the scales multiply the shipped gains (Kp 1200 / 800, Kd 40 / 20). Per delay and gain: hip /
+encoders and a bus, some milliseconds late. Here the PD law of the env on its MuJoCo C twin
+(``gait_mjx.envs.mujoco_c.CWalker``, the named configs' rig, no feedforward, zero residual) acts on the joint angles
+and rates of ``control.sensing_delay_steps`` physics steps earlier (2 ms each); the scales multiply the shipped
+gains (Kp 1200 / 800, Kd 40 / 20). Per delay and gain: hip /
 knee RMSE after 3 s, the torque-rate RMS (control-rate samples, as ``gait-mjx eval``), whether the walker stayed
 up; then per delay the gain pair with the lowest hip + knee RMSE among those where every subject stayed up, without
-chatter (mean torque-rate RMS under 3 x that of the shipped gains without delay). Writes
+chatter (mean torque-rate RMS under 5 x that of the shipped gains without delay). Writes
 experiments/results/pd_delay_<device>.json.
 """
 
@@ -29,49 +30,19 @@ sys.path.insert(0, str(ROOT))
 from experiments._common import device_kind, write_results  # noqa: E402
 
 TRANSIENT_S = 3.0
-CHATTER_FACTOR = 3.0
+CHATTER_FACTOR = 5.0  # chatter runs at 2,600-13,000 N*m/s, a stiff smooth PD at up to ~1,700 (measured here)
 
 
-def delayed_walker_class():
-    """A ``CWalker`` whose control law reads the joint angles and rates of ``delay_steps`` physics steps earlier."""
+def rollout(env, combination: int, start, seconds: float) -> dict:
+    """Plain PD on the C twin of ``env`` (its ``control.sensing_delay_steps``) from ``start``: RMSE after 3 s,
+    torque-rate RMS, whether it stayed up."""
     import numpy as np
 
     from gait_mjx.envs.mujoco_c import CWalker
 
-    class DelayedCWalker(CWalker):
-        def __init__(self, env, combination: int, delay_steps: int):
-            super().__init__(env, combination)
-            self.delay_steps = int(delay_steps)
-            self._past = collections.deque(maxlen=self.delay_steps + 1)
-
-        def set_state(self, state) -> None:
-            super().set_state(state)
-            self._past.clear()
-            for _ in range(self.delay_steps + 1):  # before the start, the sensors read the start
-                self._past.append((self.data.qpos.copy(), self.data.qvel.copy()))
-
-        def step_torque(self, tau) -> None:
-            super().step_torque(tau)
-            self._past.append((self.data.qpos.copy(), self.data.qvel.copy()))
-
-        def _torque(self, phase, action):
-            d = self.data
-            now = d.qpos.copy(), d.qvel.copy()
-            d.qpos[:], d.qvel[:] = self._past[0]  # what the sensors report now: the state delay_steps ago
-            try:
-                return super()._torque(phase, action)
-            finally:
-                d.qpos[:], d.qvel[:] = now
-
-    return DelayedCWalker
-
-
-def rollout(env, walker_cls, combination: int, start, delay_steps: int, seconds: float) -> dict:
-    import numpy as np
-
     zero = np.zeros(env.action_size)
     hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
-    w = walker_cls(env, combination, delay_steps)
+    w = CWalker(env, combination)
     w.set_state(start)
     steps, skip = int(round(seconds / env.dt)), int(round(TRANSIENT_S / env.dt))
     taus, errs = [], []
@@ -133,18 +104,18 @@ def main(argv=None) -> int:
     subjects = load_references(default_reference_path(), args.subjects)
     base = rehab_env_config()
     c = base.control
-    walker_cls = delayed_walker_class()
     rows = []
     for kp, kd in [(kp, kd) for kp in args.kp_scales for kd in args.kd_scales]:
-        cfg = apply_overrides(base, [f"control.kp_hip={c.kp_hip * kp}", f"control.kp_knee={c.kp_knee * kp}",
-                                     f"control.kd_hip={c.kd_hip * kd}", f"control.kd_knee={c.kd_knee * kd}",
-                                     "control.feedforward_iterations=0", "control.feedforward_check_s=0"])
-        env = WalkerEnv(cfg, subjects, (1.0,))
-        starts = env.feedforward_start_states(range(len(subjects)))
+        gains = [f"control.kp_hip={c.kp_hip * kp}", f"control.kp_knee={c.kp_knee * kp}", f"control.kd_hip={c.kd_hip * kd}",
+                 f"control.kd_knee={c.kd_knee * kd}", "control.feedforward_iterations=0", "control.feedforward_check_s=0"]
+        starts = None
         for delay_ms in args.delays_ms:
-            steps = int(round(delay_ms / 1000.0 / env.physics_dt))
+            steps = int(round(delay_ms / 1000.0 / base.sim.timestep_s))
+            env = WalkerEnv(apply_overrides(base, gains + [f"control.sensing_delay_steps={steps}"]), subjects, (1.0,))
+            if starts is None:  # the delay-free start: the sensors' pipeline is filled from it in CWalker.set_state
+                starts = WalkerEnv(apply_overrides(base, gains), subjects, (1.0,)).feedforward_start_states(range(len(subjects)))
             for i, s in enumerate(subjects):
-                r = rollout(env, walker_cls, i, starts[i], steps, args.seconds)
+                r = rollout(env, i, starts[i], args.seconds)
                 rows.append({"subject": s.subject_id, "kp_scale": kp, "kd_scale": kd, "delay_ms": delay_ms,
                              "delay_physics_steps": steps, **r})
             rs = [r for r in rows if r["kp_scale"] == kp and r["kd_scale"] == kd and r["delay_ms"] == delay_ms]

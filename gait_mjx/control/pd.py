@@ -65,6 +65,9 @@ class ControlConfig:
     # (gait_mjx.control.adaptation): this fraction of the way to the PD torque's Fourier fit per stride,
     # from the ILC's feedforward at every reset; 0 = the ILC's feedforward held fixed
     feedforward_adapt_per_cycle: float = 0.0
+    # the PD reads the joint angles and rates of this many physics steps ago (a robot's sensing and bus delay;
+    # 0 = the state of this very step, as before); the observation and the reward read the present state
+    sensing_delay_steps: int = 0
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
@@ -86,6 +89,9 @@ class ControlConfig:
         if self.feedforward_adapt_per_cycle > 0 and self.feedforward_iterations == 0:
             raise ControlConfigError(
                 "control.feedforward_adapt_per_cycle > 0 adapts the ILC's feedforward: set control.feedforward_iterations > 0")
+        if not (isinstance(self.sensing_delay_steps, int) and 0 <= self.sensing_delay_steps <= 50):
+            raise ControlConfigError(
+                f"control.sensing_delay_steps = {self.sensing_delay_steps!r}: expected a whole number of physics steps, 0..50")
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

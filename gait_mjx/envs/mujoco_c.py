@@ -10,7 +10,8 @@ the env's control law in NumPy (the NumPy twins of ``gait_mjx.control.pd``, ``ga
 * ``torque(phase, action)`` is the env's law at the current state;
 * ``control_step(action)`` advances one control step exactly as ``WalkerEnv.step`` does (PD on the
   reference at each physics sub-step, + residual_scale * action, clipped; the feedforward adapting online
-  when the env's does), returning the last torque;
+  when the env's does; the PD on the joint state of ``control.sensing_delay_steps`` physics steps ago, the
+  sensors' pipeline taken over from the MJX state's ``info["sensed"]``), returning the last torque;
 * ``rollout_torques(tau[T, n_act])`` open-loop physics steps, returning qpos/qvel after each step.
 
 ``mjx_rollout_torques(env, state, taus)`` is the MJX counterpart (one jitted scan), used by the
@@ -19,6 +20,7 @@ agreement test (tests/envs/test_mujoco_c.py) and by experiments/bench_env.py.
 
 from __future__ import annotations
 
+import collections
 from typing import Callable
 
 import jax
@@ -52,6 +54,9 @@ class CWalker:
         # the online adaptation's step per physics step (0: the feedforward held fixed; gait_mjx.control.adaptation)
         self._adapt_step = (adapt_step_size(env.config.control.feedforward_adapt_per_cycle, env.physics_dt, self.stride_time_s)
                             if env.uses_feedforward_adaptation else 0.0)
+        # the sensors' pipeline (control.sensing_delay_steps): the actuated joints' (angles, rates) of the k
+        # physics steps before this one, oldest first; the PD reads the oldest
+        self._past: collections.deque = collections.deque(maxlen=max(env.sensing_delay_steps, 1))
 
     def set_feedforward(self, coeffs: np.ndarray | None) -> None:
         """Use feedforward Fourier coefficients ``coeffs`` [n_act, 2H+1] (N*m) in the law (None = none); with the
@@ -79,6 +84,11 @@ class CWalker:
         if "ff_adapt" in state.info and self._ff is not None:
             self._ff = np.asarray(state.info["ff_adapt"], np.float64)
         mujoco.mj_forward(self.model, self.data)
+        self._past.clear()
+        if self.env.sensing_delay_steps:
+            past = np.asarray(state.info["sensed"], np.float64) if "sensed" in state.info else None
+            for i in range(self.env.sensing_delay_steps):  # as the env's reset: before the start the sensors read the start
+                self._past.append(past[i].copy() if past is not None else self._sensed_now())
 
     def apply_rig(self) -> None:
         """Write the rig's forces of this physics step (the env's ``apply_rig``, in NumPy)."""
@@ -88,7 +98,13 @@ class CWalker:
         if env.uses_applied_joint_forces:
             d.qfrc_applied[:] = env.applied_joint_forces(self._sys, d.qpos, d.qvel, d.time, xp=np)
 
+    def _sensed_now(self) -> np.ndarray:
+        L, d = self.env.layout, self.data
+        return np.stack([d.qpos[L.act_qpos], d.qvel[L.act_qpos]])
+
     def step_torque(self, tau: np.ndarray) -> None:
+        if self.env.sensing_delay_steps:  # this step's state joins the sensors' pipeline; the oldest leaves it
+            self._past.append(self._sensed_now())
         self.apply_rig()
         self.data.ctrl[:] = tau
         mujoco.mj_step(self.model, self.data)
@@ -102,7 +118,8 @@ class CWalker:
         L, m, d = self.env.layout, self.model, self.data
         q, dq = fourier_eval_np(self._coeffs, phase)
         dq = dq / self.stride_time_s
-        fb = pd_torque(d.qpos[L.act_qpos], d.qvel[L.act_qpos], q[L.act_ref], dq[L.act_ref], self._kp, self._kd)
+        sensed = self._past[0] if self.env.sensing_delay_steps else self._sensed_now()
+        fb = pd_torque(sensed[0], sensed[1], q[L.act_ref], dq[L.act_ref], self._kp, self._kd)
         pd = fb
         if self._ff is not None:
             pd = pd + fourier_eval_np(self._ff, phase)[0]

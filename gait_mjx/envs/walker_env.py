@@ -61,7 +61,11 @@ Termination (``state.done``; truncation at 10 s is brax's EpisodeWrapper's, kept
 state.info: ``phase`` (at the next step's start), ``prev_action``, ``torque`` (N*m, last physics step),
 ``carriage_force`` (N, the treadmill's fore-aft hold on the pelvis after the step; 0 without it),
 ``q_ref``/``dq_ref`` [7] (JOINTS order, at ``phase``), ``subject_index``, ``mass_scale``, ``rng``; with the
-online adaptation on, ``ff_adapt`` [n_act, 2H+1] (N*m, the feedforward in force; the ILC's at reset).
+online adaptation on, ``ff_adapt`` [n_act, 2H+1] (N*m, the feedforward in force; the ILC's at reset); with
+``control.sensing_delay_steps`` = k > 0, ``sensed`` [k, 2, n_act] (rad, rad/s: the actuated joints' angles and
+rates of the k physics steps before the next one, oldest first; the PD reads the oldest, so it acts on the state
+of k physics steps ago, a robot's sensing and bus delay; the start state at reset). The observation and the
+reward read the present state.
 
 Body-weight support (``support.fraction``, 0 = off): a constant vertical force fraction * m * g applied
 (``xfrc_applied``) at the trunk's (HAT's) centre of mass, as a constant-force harness unloads a patient.
@@ -258,6 +262,12 @@ class WalkerEnv(Env):
         config, the subjects and the mass scales. Everything learnt or measured per walker (the feedforward,
         the reference, the scales) is in its ``WalkerSys``, an argument of the programs, not a constant."""
         return ("WalkerEnv", repr(self.config), tuple(s.subject_id for s in self.subjects), self.mass_scales)
+
+    @property
+    def sensing_delay_steps(self) -> int:
+        """Physics steps by which the PD's joint angles and rates lag the state (``control.sensing_delay_steps``;
+        state.info["sensed"] holds them when > 0)."""
+        return int(self.config.control.sensing_delay_steps)
 
     @property
     def uses_feedforward_adaptation(self) -> bool:
@@ -508,14 +518,15 @@ class WalkerEnv(Env):
 
     # ------------------------------------------------------------------ helpers
     def _torque(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, action: jax.Array,
-                ff_adapt: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+                ff_adapt: jax.Array | None = None, sensed: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
         """The control law (gait_mjx.control.pd; its NumPy twin runs in gait_mjx.envs.mujoco_c.CWalker.torque):
         (applied torque, the PD part alone). ``ff_adapt``: the online adaptation's feedforward coefficients
-        (``state.info["ff_adapt"]``) in place of ``sys.ff_coeffs``."""
+        (``state.info["ff_adapt"]``) in place of ``sys.ff_coeffs``. ``sensed`` [2, n_act]: the actuated joints'
+        angles and rates the PD reads (a delayed measurement), in place of ``d``'s."""
         L = self.layout
         rs = reference_state(sys.ref, phase)
-        q = d.qpos[L.act_qpos]
-        dq = d.qvel[L.act_qpos]
+        q = d.qpos[L.act_qpos] if sensed is None else sensed[0]
+        dq = d.qvel[L.act_qpos] if sensed is None else sensed[1]
         fb = pd_torque(q, dq, rs.q[L.act_ref], rs.dq[L.act_ref], sys.kp, sys.kd)
         pd = fb
         if self.uses_feedforward:
@@ -528,6 +539,10 @@ class WalkerEnv(Env):
                 d.xanchor[L.act_joint], d.xaxis[L.act_joint], m.opt.gravity,
             )
         return compose_torque(pd, action, self.config.control.residual_scale_nm, sys.torque_limit_nm, grav), fb
+
+    def _sensed_now(self, d: mjx.Data) -> jax.Array:
+        """[2, n_act]: the actuated joints' angles and rates of ``d`` (what the sensors read at this step)."""
+        return jnp.stack([d.qpos[self.layout.act_qpos], d.qvel[self.layout.act_qpos]])
 
     def _foot_contact(self, d: mjx.Data) -> jax.Array:
         z = d.site_xpos[self.layout.contact_sites, 2] - self._radius
@@ -622,6 +637,8 @@ class WalkerEnv(Env):
         }
         if self.uses_feedforward_adaptation:  # the online adaptation starts from the ILC's feedforward
             info["ff_adapt"] = sys.ff_coeffs.astype(jnp.float32)
+        if self.sensing_delay_steps:  # before the start the sensors read the start
+            info["sensed"] = jnp.broadcast_to(self._sensed_now(d), (self.sensing_delay_steps, 2, self._n_act)).astype(jnp.float32)
         metrics = {f"reward/{t}": jnp.zeros((), jnp.float32) for t in R.TERMS}
         zero = jnp.zeros((), jnp.float32)
         return State(pipeline_state=d, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
@@ -637,23 +654,27 @@ class WalkerEnv(Env):
         adapting = self.uses_feedforward_adaptation
         ff0 = state.info["ff_adapt"] if adapting else None
         step_size = adapt_step_size(sys.ff_adapt_per_cycle, self._phys_dt, sys.ref.stride_time_s)  # 0 where the slot's feedforward is off
-        tau_hold, fb_hold = self._torque(sys, d0, phase0, action, ff0)
+        delayed = self.sensing_delay_steps > 0
+        past0 = state.info["sensed"] if delayed else None  # [k, 2, n_act]: the k physics steps before this one, oldest first
+        tau_hold, fb_hold = self._torque(sys, d0, phase0, action, ff0, past0[0] if delayed else None)
 
         def substep(carry, j):
-            d, tau_sq, ff = carry
+            d, tau_sq, ff, past = carry
             ph = jnp.mod(phase0 + j * self._phys_dt * rate, 1.0)
             if cfg.control.pd_at_physics_rate:
-                tau, fb = self._torque(sys, d, ph, action, ff)
+                tau, fb = self._torque(sys, d, ph, action, ff, past[0] if delayed else None)
             else:
                 tau, fb = tau_hold, fb_hold
+            if delayed:  # this step's state joins the sensors' pipeline; the oldest leaves it
+                past = jnp.concatenate([past[1:], self._sensed_now(d)[None].astype(past.dtype)])
             d = self.apply_rig(sys, d)
             d = mjx.step(m, d.replace(ctrl=tau))
             if adapting:  # feedback-error learning on this physics step's PD torque (gait_mjx.control.adaptation)
                 ff = adapt_feedforward(ff, fb, ph, step_size)
-            return (d, tau_sq + jnp.square(tau), ff), tau
+            return (d, tau_sq + jnp.square(tau), ff, past), tau
 
-        (d, tau_sq, ff_new), taus = jax.lax.scan(
-            substep, (d0, jnp.zeros(self._n_act, jnp.float32), ff0), jnp.arange(self._substeps, dtype=jnp.float32)
+        (d, tau_sq, ff_new, past_new), taus = jax.lax.scan(
+            substep, (d0, jnp.zeros(self._n_act, jnp.float32), ff0, past0), jnp.arange(self._substeps, dtype=jnp.float32)
         )
         tau_last = taus[-1]
         phase = jnp.mod(phase0 + self._dt * rate, 1.0).astype(jnp.float32)
@@ -691,6 +712,8 @@ class WalkerEnv(Env):
         )
         if adapting:
             info.update(ff_adapt=jnp.where(jnp.all(jnp.isfinite(ff_new)), ff_new, ff0))
+        if delayed:
+            info.update(sensed=past_new)
         return state.replace(pipeline_state=d, obs=obs, reward=reward.astype(jnp.float32), done=done, metrics=metrics, info=info)
 
 
