@@ -7,7 +7,7 @@ On the simulated walker plain PD tracks closer the stiffer it is, with no optimu
 wider gain grid"): the simulation measures joint angles and rates exactly and at once. A robot reads them through
 encoders and a bus, some milliseconds late. Here the PD law of the env on its MuJoCo C twin
 (``gait_mjx.envs.mujoco_c.CWalker``, the named configs' rig, no feedforward, zero residual) acts on the joint angles
-and rates of ``control.sensing_delay_steps`` physics steps earlier (2 ms each); the scales multiply the shipped
+and rates of ``control.sensing_delay_steps`` physics steps earlier (2 ms each; a delay is rounded to whole steps); the scales multiply the shipped
 gains (Kp 1200 / 800, Kd 40 / 20). Per delay and gain: hip /
 knee RMSE after 3 s, the torque-rate RMS (control-rate samples, as ``gait-mjx eval``), whether the walker stayed
 up; then per delay the gain pair with the lowest hip + knee RMSE among those where every subject stayed up, without

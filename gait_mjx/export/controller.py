@@ -106,6 +106,10 @@ class LawSpec:
         if ctl.feedforward_adapt_per_cycle > 0:
             raise ExportError(f"{where}: env.control.feedforward_adapt_per_cycle = {ctl.feedforward_adapt_per_cycle!r} cannot "
                               "be exported (the exported law holds the feedforward fixed); expected 0")
+        if ctl.sensing_delay_steps:
+            raise ExportError(f"{where}: env.control.sensing_delay_steps = {ctl.sensing_delay_steps!r} cannot be exported (the "
+                              "exported law reads the joint state it is given, and its closed-loop check against the env "
+                              "would compare it with a delayed one); expected 0")
         actuated = actuated_names(cfg.model)
         kp, kd, lim = (tuple(float(v) for v in np.asarray(x)) for x in ctl.gains(cfg.model.ankle_driven))
         return cls(actuated=tuple(actuated), kp=kp, kd=kd, limit_nm=lim, residual_scale_nm=float(ctl.residual_scale_nm),

@@ -106,3 +106,9 @@ def test_an_adapting_feedforward_is_refused(env_config):
                               feedforward_adapt_per_cycle=0.25)
     with pytest.raises(C.ExportError, match="feedforward_adapt_per_cycle = 0.25 cannot be exported"):
         C.LawSpec.from_env_config(dataclasses.replace(env_config, control=ctl))
+
+
+def test_a_sensing_delay_is_refused(env_config):
+    ctl = dataclasses.replace(env_config.control, sensing_delay_steps=1)
+    with pytest.raises(C.ExportError, match="sensing_delay_steps = 1 cannot be exported"):
+        C.LawSpec.from_env_config(dataclasses.replace(env_config, control=ctl))
