@@ -99,8 +99,7 @@ class CWalker:
             d.qfrc_applied[:] = env.applied_joint_forces(self._sys, d.qpos, d.qvel, d.time, xp=np)
 
     def _sensed_now(self) -> np.ndarray:
-        L, d = self.env.layout, self.data
-        return np.stack([d.qpos[L.act_qpos], d.qvel[L.act_qpos]])
+        return self.env.sensed_joints(self.data.qpos, self.data.qvel, xp=np)
 
     def step_torque(self, tau: np.ndarray) -> None:
         if self.env.sensing_delay_steps:  # this step's state joins the sensors' pipeline; the oldest leaves it

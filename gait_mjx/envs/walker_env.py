@@ -540,9 +540,10 @@ class WalkerEnv(Env):
             )
         return compose_torque(pd, action, self.config.control.residual_scale_nm, sys.torque_limit_nm, grav), fb
 
-    def _sensed_now(self, d: mjx.Data) -> jax.Array:
-        """[2, n_act]: the actuated joints' angles and rates of ``d`` (what the sensors read at this step)."""
-        return jnp.stack([d.qpos[self.layout.act_qpos], d.qvel[self.layout.act_qpos]])
+    def sensed_joints(self, qpos, qvel, xp=jnp):
+        """[2, n_act]: the actuated joints' angles and rates of ``qpos`` / ``qvel``, what the sensors read at this
+        step (the entries of ``state.info["sensed"]``); NumPy or JAX arrays alike."""
+        return xp.stack([qpos[self.layout.act_qpos], qvel[self.layout.act_qpos]])
 
     def _foot_contact(self, d: mjx.Data) -> jax.Array:
         z = d.site_xpos[self.layout.contact_sites, 2] - self._radius
@@ -638,7 +639,7 @@ class WalkerEnv(Env):
         if self.uses_feedforward_adaptation:  # the online adaptation starts from the ILC's feedforward
             info["ff_adapt"] = sys.ff_coeffs.astype(jnp.float32)
         if self.sensing_delay_steps:  # before the start the sensors read the start
-            info["sensed"] = jnp.broadcast_to(self._sensed_now(d), (self.sensing_delay_steps, 2, self._n_act)).astype(jnp.float32)
+            info["sensed"] = jnp.broadcast_to(self.sensed_joints(d.qpos, d.qvel), (self.sensing_delay_steps, 2, self._n_act)).astype(jnp.float32)
         metrics = {f"reward/{t}": jnp.zeros((), jnp.float32) for t in R.TERMS}
         zero = jnp.zeros((), jnp.float32)
         return State(pipeline_state=d, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
@@ -666,7 +667,7 @@ class WalkerEnv(Env):
             else:
                 tau, fb = tau_hold, fb_hold
             if delayed:  # this step's state joins the sensors' pipeline; the oldest leaves it
-                past = jnp.concatenate([past[1:], self._sensed_now(d)[None].astype(past.dtype)])
+                past = jnp.concatenate([past[1:], self.sensed_joints(d.qpos, d.qvel)[None].astype(past.dtype)])
             d = self.apply_rig(sys, d)
             d = mjx.step(m, d.replace(ctrl=tau))
             if adapting:  # feedback-error learning on this physics step's PD torque (gait_mjx.control.adaptation)

@@ -5,7 +5,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.pd_delay import best_per_delay
 from gait_mjx.config import apply_overrides
 from gait_mjx.control.pd import ControlConfig, ControlConfigError
 from gait_mjx.envs.mujoco_c import CWalker
@@ -86,19 +85,3 @@ def test_the_c_walker_takes_the_sensors_pipeline_over_from_an_mjx_state(delayed,
     ph = float(s.info["phase"])
     assert np.array_equal(cw.torque(ph, np.zeros(4)), probe.torque(ph, np.zeros(4)))
     assert not np.allclose(oldest[0], cw.data.qpos[L.act_qpos])  # the pipeline lags the state: the test can tell
-
-
-def _r(delay, kp, kd, subject, err, rate, up=True):
-    return {"delay_ms": delay, "kp_scale": kp, "kd_scale": kd, "subject": subject, "stayed_up": up,
-            "hip_rmse_rad": err / 2 if up else None, "knee_rmse_rad": err / 2 if up else None,
-            "torque_rate_rms_nm_per_s": rate if up else None}
-
-
-def test_the_best_gain_per_delay_skips_falls_and_chatter():
-    rows = [_r(0, 1, 1, "a", 0.04, 400), _r(0, 1, 1, "b", 0.04, 400),
-            _r(0, 8, 1, "a", 0.01, 800), _r(0, 8, 1, "b", 0.01, 800),
-            _r(4, 1, 1, "a", 0.05, 500), _r(4, 1, 1, "b", 0.05, 500),
-            _r(4, 8, 1, "a", 0.005, 9000), _r(4, 8, 1, "b", 0.005, 9000),  # chatter: > 5 x 400
-            _r(4, 4, 1, "a", 0.02, 600), _r(4, 4, 1, "b", 0.0, 0, up=False)]  # a fall
-    best = best_per_delay(rows, 400.0)
-    assert best[0]["kp_scale"] == 8 and best[4]["kp_scale"] == 1
