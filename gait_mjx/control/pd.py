@@ -31,6 +31,10 @@ import jax.numpy as jnp
 from gait_mjx.config import check_numbers
 
 
+# the ILC's learning signals (ControlConfig.feedforward_signal; gait_mjx.envs.feedforward.rollout_pd_ff)
+FEEDFORWARD_SIGNALS = ("applied", "undelayed")
+
+
 class ControlConfigError(ValueError):
     """A control option that cannot be used."""
 
@@ -68,6 +72,13 @@ class ControlConfig:
     # the PD reads the joint angles and rates of this many physics steps ago (a robot's sensing and bus delay;
     # 0 = the state of this very step, as before); the observation and the reward read the present state
     sensing_delay_steps: int = 0
+    # what each ILC iteration fits (gait_mjx.envs.feedforward.FEEDFORWARD_SIGNALS): "applied" = the applied torque
+    # of every control step, labelled with the step's starting phase (as before); "undelayed" = at every physics
+    # step, the law's torque on the joint state as it is then (not as delayed sensors read it), at that step's phase
+    feedforward_signal: str = "applied"
+    # the ILC's learning lead (s): a torque sampled at time t is fitted at the phase of t - lead (classic ILC's
+    # phase lead, u_k+1(t) = u_k(t) + L e_k(t + lead)); 0 = at its own phase
+    feedforward_lead_s: float = 0.0
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
@@ -92,6 +103,11 @@ class ControlConfig:
         if not (isinstance(self.sensing_delay_steps, int) and 0 <= self.sensing_delay_steps <= 50):
             raise ControlConfigError(
                 f"control.sensing_delay_steps = {self.sensing_delay_steps!r}: expected a whole number of physics steps, 0..50")
+        if not (0.0 <= self.feedforward_lead_s <= 0.1):
+            raise ControlConfigError(f"control.feedforward_lead_s = {self.feedforward_lead_s!r}: expected 0 .. 0.1 s")
+        if self.feedforward_signal not in FEEDFORWARD_SIGNALS:
+            raise ControlConfigError(
+                f"control.feedforward_signal = {self.feedforward_signal!r}: expected one of {', '.join(FEEDFORWARD_SIGNALS)}")
         for name in ("hip_torque_limit_nm", "knee_torque_limit_nm", "ankle_torque_limit_nm"):
             v = float(getattr(self, name))
             if not (v > 0 and v < float("inf")):

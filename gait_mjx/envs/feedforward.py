@@ -46,24 +46,48 @@ class FeedforwardResult:
     check_rmse_rad: list[tuple[float, float]] | None = None  # the same on the MJX walker (check_on_mjx), if run
 
 
-def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, steps: int, skip: int):
+def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, steps: int, skip: int,
+                  signal: str = "applied", lead_s: float = 0.0):
     """``steps`` control steps of PD + feedforward ``ff`` (None: plain PD) with a zero residual on the MuJoCo
-    C twin from ``start_state``: the phases and applied torques [T - skip, n_act] after ``skip`` steps, the
-    (hip, knee) RMSE after ``skip`` (inf if the walker fell or went non-finite), and whether it stayed up."""
+    C twin from ``start_state``: the phases and torques after ``skip`` steps, the (hip, knee) RMSE after
+    ``skip`` (inf if the walker fell or went non-finite), and whether it stayed up.
+
+    ``signal`` (``control.feedforward_signal``) picks the torques: "applied" = the applied torque of every control
+    step [T - skip, n_act] (its last physics step's), labelled with the step's starting phase; "undelayed" = at
+    every physics step [(T - skip) * substeps, n_act], the law's torque on the joint state as it is then (not as
+    ``control.sensing_delay_steps`` delayed sensors read it), labelled with that step's own phase. ILC on the first
+    drives the mean *sensed* PD torque to zero, which leaves a true error of about the delay times the joint rate,
+    and fits torques 4 physics steps (8 ms) off their phase; on the second the true error's. ``lead_s``
+    (``control.feedforward_lead_s``): every label moved that much earlier (classic ILC's learning lead)."""
     from gait_mjx.envs.mujoco_c import CWalker
 
+    if signal not in ("applied", "undelayed"):
+        raise ValueError(f"rollout_pd_ff: signal must be 'applied' or 'undelayed', got {signal!r}")
     zero = np.zeros(env.action_size)
     hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
     w = CWalker(env, combination)
     w.set_state(start_state)
     w.set_feedforward(ff)
     phases, taus, errs = [], [], []
+    rate = env.physics_dt / w.stride_time_s  # phase per physics step
+    lead = lead_s / w.stride_time_s  # phase
     for t in range(steps):
         phase0 = w.phase
-        tau = w.control_step(zero)
+        if signal == "undelayed" and t >= skip:
+            sub = iter(range(1, env.substeps + 1))
+
+            def record():  # after physics step j of this control step: the state at phase0 + j * rate
+                ph = (phase0 + next(sub) * rate) % 1.0
+                phases.append((ph - lead) % 1.0)
+                taus.append(w.undelayed_torque(ph, zero))
+
+            tau = w.control_step(zero, record)
+        else:
+            tau = w.control_step(zero)
+            if t >= skip:
+                phases.append((phase0 - lead) % 1.0)
+                taus.append(tau)
         if t >= skip:
-            phases.append(phase0)
-            taus.append(tau)
             errs.append(w.data.qpos[hk] - w.reference_q()[hr])
     e = np.asarray(errs)
     ok = bool(np.all(np.isfinite(e)) and w.data.qpos[1] > 0.5 * float(env.combination_sys(combination).leg_length_m))
@@ -75,15 +99,16 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
                       seconds: float = 5.0, transient_s: float = 2.0, derivative_weight: float = 0.0) -> FeedforwardResult:
     """ILC on combination ``combination`` of ``env`` (a WalkerEnv) from ``start_state`` (an unbatched env state).
 
-    Each iteration runs ``seconds`` of the control law with a zero residual in MuJoCo C and fits the applied
-    torque over the samples after ``transient_s`` (``derivative_weight`` > 0: a smoothing fit, see
+    Each iteration runs ``seconds`` of the control law with a zero residual in MuJoCo C and fits the torques of
+    ``control.feedforward_signal`` (``rollout_pd_ff``) over the samples after ``transient_s`` (``derivative_weight`` > 0: a smoothing fit, see
     ``gait_mjx.data.fourier.fit_fourier``; measured by ``experiments/feedforward_choice.py --derivative-weights``)."""
     ff = np.zeros((env.action_size, 2 * harmonics + 1))
     best, best_err, history, candidates = ff.copy(), np.inf, [], []
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
     for it in range(iterations + 1):
-        phases, taus, err, ok = rollout_pd_ff(env, combination, start_state, ff, steps, skip)
+        phases, taus, err, ok = rollout_pd_ff(env, combination, start_state, ff, steps, skip,
+                                              env.config.control.feedforward_signal, env.config.control.feedforward_lead_s)
         history.append(err)
         candidates.append(ff.copy())
         if sum(err) < best_err:

@@ -7,7 +7,8 @@ the env's control law in NumPy (the NumPy twins of ``gait_mjx.control.pd``, ``ga
 
 * ``set_state(state)`` copies an (unbatched) MJX env state (qpos, qvel, body-weight support force);
 * ``step_torque(tau)`` advances one physics step with the actuator torques ``tau`` (N*m);
-* ``torque(phase, action)`` is the env's law at the current state;
+* ``torque(phase, action)`` is the env's law at the current state (``undelayed_torque``: the same law on the
+  joint state as it is now, not as the delayed sensors read it: the ILC's learning signal);
 * ``control_step(action)`` advances one control step exactly as ``WalkerEnv.step`` does (PD on the
   reference at each physics sub-step, + residual_scale * action, clipped; the feedforward adapting online
   when the env's does; the PD on the joint state of ``control.sensing_delay_steps`` physics steps ago, the
@@ -97,6 +98,11 @@ class CWalker:
             d.xfrc_applied[env.layout.pelvis_body, 4] = env.harness_torque(d.qpos, d.qvel)
         if env.uses_applied_joint_forces:
             d.qfrc_applied[:] = env.applied_joint_forces(self._sys, d.qpos, d.qvel, d.time, xp=np)
+
+    def sensed_by_pd(self) -> np.ndarray:
+        """[2, n_act]: the actuated joints' angles and rates the PD reads now (with ``control.sensing_delay_steps``
+        = k > 0, those of k physics steps ago)."""
+        return (self._past[0] if self.env.sensing_delay_steps else self._sensed_now()).copy()
 
     def _sensed_now(self) -> np.ndarray:
         return self.env.sensed_joints(self.data.qpos, self.data.qvel, xp=np)
