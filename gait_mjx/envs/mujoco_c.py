@@ -118,12 +118,19 @@ class CWalker:
         """The env's control law (``WalkerEnv._torque``) in NumPy at the current state, reference ``phase``."""
         return self._torque(phase, action)[0]
 
-    def _torque(self, phase: float, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(applied torque, its PD part), as ``WalkerEnv._torque``."""
+    def undelayed_torque(self, phase: float, action: np.ndarray) -> np.ndarray:
+        """The env's law at reference ``phase`` on the actuated joints' state as it is now (with
+        ``control.sensing_delay_steps`` > 0 the law in the loop reads the state of k physics steps ago)."""
+        return self._torque(phase, action, self._sensed_now())[0]
+
+    def _torque(self, phase: float, action: np.ndarray, sensed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(applied torque, its PD part), as ``WalkerEnv._torque``; ``sensed`` [2, n_act]: the joint state the PD
+        reads (default: the sensors' pipeline's, as the loop runs)."""
         L, m, d = self.env.layout, self.model, self.data
         q, dq = fourier_eval_np(self._coeffs, phase)
         dq = dq / self.stride_time_s
-        sensed = self._past[0] if self.env.sensing_delay_steps else self._sensed_now()
+        if sensed is None:
+            sensed = self._past[0] if self.env.sensing_delay_steps else self._sensed_now()
         fb = pd_torque(sensed[0], sensed[1], q[L.act_ref], dq[L.act_ref], self._kp, self._kd)
         pd = fb
         if self._ff is not None:

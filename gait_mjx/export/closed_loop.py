@@ -126,7 +126,9 @@ def drive_c_walker(env, combination: int, start_state, law: Callable[[Mapping[st
                    seconds: float = 10.0) -> CRecord:
     """The MuJoCo C walker of ``combination`` from ``start_state`` (an unbatched env State), driven for
     ``seconds`` by ``law(inputs) -> (torque [n_act], action [n_act])``, called once per physics step with the
-    ``SENSOR_INPUTS`` of that step (unbatched, float32): the robot's loop. Phase bookkeeping as ``CWalker``."""
+    ``SENSOR_INPUTS`` of that step (unbatched, float32): the robot's loop. Phase bookkeeping as ``CWalker``.
+    With ``env.control.sensing_delay_steps`` = k > 0 the actuated joints' angles and rates reach the law as the
+    env's PD reads them, k physics steps late (``CWalker.sensed_by_pd``): a robot's sensors deliver them so."""
     from gait_mjx.envs.mujoco_c import CWalker
 
     spec = C.LawSpec.from_env_config(env.config)
@@ -139,6 +141,7 @@ def drive_c_walker(env, combination: int, start_state, law: Callable[[Mapping[st
     held = np.zeros(spec.n_act, np.float32)
     n_steps = int(round(seconds / env.dt))
     ix = C.qpos_indices(w.model)["joints"]
+    act_ix = [C.JOINTS.index(a) for a in spec.actuated]  # the actuated joints among the joint sensors
     sig: dict[str, list] = {k: [] for k in ("q", "q_ref", "torque_nm", "foot_contact", "forward_velocity_mps", "done")}
     calls, fallen = 0, False
     for _ in range(n_steps):
@@ -146,6 +149,11 @@ def drive_c_walker(env, combination: int, start_state, law: Callable[[Mapping[st
         tau = np.zeros(spec.n_act)
         for j in range(spec.substeps):
             x = C.c_walker_sensors(w, radius)
+            if spec.sensing_delay_steps:
+                late = w.sensed_by_pd()
+                x["joint_angle_rad"] = x["joint_angle_rad"].copy()
+                x["joint_rate_radps"] = x["joint_rate_radps"].copy()
+                x["joint_angle_rad"][act_ix], x["joint_rate_radps"][act_ix] = late[0], late[1]
             x["gait_phase"] = np.array([C.phase_at(phase0, j, spec, stride)])
             x["held_action"] = held
             x["policy_tick"] = np.array([1.0 if j == 0 else 0.0])

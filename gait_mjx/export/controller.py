@@ -86,6 +86,9 @@ class LawSpec:
     control_dt_s: float
     physics_dt_s: float
     pd_at_physics_rate: bool
+    # the robot's sensing delay the law was trained with (env.control.sensing_delay_steps, physics steps): not
+    # part of the law, which reads the sensors as they arrive; the closed-loop check feeds it delayed joints
+    sensing_delay_steps: int = 0
 
     @property
     def n_act(self) -> int:
@@ -106,15 +109,12 @@ class LawSpec:
         if ctl.feedforward_adapt_per_cycle > 0:
             raise ExportError(f"{where}: env.control.feedforward_adapt_per_cycle = {ctl.feedforward_adapt_per_cycle!r} cannot "
                               "be exported (the exported law holds the feedforward fixed); expected 0")
-        if ctl.sensing_delay_steps:
-            raise ExportError(f"{where}: env.control.sensing_delay_steps = {ctl.sensing_delay_steps!r} cannot be exported (the "
-                              "exported law reads the joint state it is given, and its closed-loop check against the env "
-                              "would compare it with a delayed one); expected 0")
         actuated = actuated_names(cfg.model)
         kp, kd, lim = (tuple(float(v) for v in np.asarray(x)) for x in ctl.gains(cfg.model.ankle_driven))
         return cls(actuated=tuple(actuated), kp=kp, kd=kd, limit_nm=lim, residual_scale_nm=float(ctl.residual_scale_nm),
                    feedforward=ctl.feedforward_iterations > 0, control_dt_s=float(cfg.sim.control_dt_s),
-                   physics_dt_s=float(cfg.sim.timestep_s), pd_at_physics_rate=bool(ctl.pd_at_physics_rate))
+                   physics_dt_s=float(cfg.sim.timestep_s), pd_at_physics_rate=bool(ctl.pd_at_physics_rate),
+                   sensing_delay_steps=int(ctl.sensing_delay_steps))
 
     @property
     def substeps(self) -> int:

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from gait_mjx.data.reference import JOINTS
 from gait_mjx.export import controller as C
 from tests.export.conftest import standing_c_walker
 
@@ -108,7 +109,40 @@ def test_an_adapting_feedforward_is_refused(env_config):
         C.LawSpec.from_env_config(dataclasses.replace(env_config, control=ctl))
 
 
-def test_a_sensing_delay_is_refused(env_config):
-    ctl = dataclasses.replace(env_config.control, sensing_delay_steps=1)
-    with pytest.raises(C.ExportError, match="sensing_delay_steps = 1 cannot be exported"):
-        C.LawSpec.from_env_config(dataclasses.replace(env_config, control=ctl))
+def test_under_a_sensing_delay_the_closed_loop_feeds_the_law_the_joints_as_the_pd_reads_them(env_config, subject):
+    from gait_mjx.envs.mujoco_c import CWalker
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.export.closed_loop import drive_c_walker
+
+    k = 2
+    ctl = dataclasses.replace(env_config.control, sensing_delay_steps=k)
+    cfg = dataclasses.replace(env_config, control=ctl)
+    spec = C.LawSpec.from_env_config(cfg)
+    assert spec.sensing_delay_steps == k
+    env = WalkerEnv(cfg, [subject])
+    start = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    seen = []
+
+    def law(x):  # zero torque: the walker falls freely, so its joints move
+        seen.append((x["joint_angle_rad"].astype(np.float64), x["joint_rate_radps"].astype(np.float64)))
+        return np.zeros(spec.n_act), np.zeros(spec.n_act)
+
+    drive_c_walker(env, 0, start, law, seconds=0.1)
+    twin = CWalker(env)  # the same walker, stepped by hand: its state history
+    twin.set_state(start)
+    joints = C.qpos_indices(twin.model)["joints"]
+    hist = [env.sensed_joints(twin.data.qpos, twin.data.qvel, xp=np)]
+    angles = [twin.data.qpos[joints].copy()]
+    for _ in range(len(seen)):
+        twin.step_torque(np.zeros(spec.n_act))
+        hist.append(env.sensed_joints(twin.data.qpos, twin.data.qvel, xp=np))
+        angles.append(twin.data.qpos[joints].copy())
+    act = [JOINTS.index(a) for a in spec.actuated]
+    other = [i for i in range(len(JOINTS)) if i not in act]
+    t = len(seen) - 1
+    np.testing.assert_allclose(seen[t][0][act], hist[t - k][0], atol=1e-6)  # k physics steps late
+    np.testing.assert_allclose(seen[t][1][act], hist[t - k][1], atol=1e-5)
+    assert np.abs(hist[t][0] - hist[t - k][0]).max() > 1e-4  # and the walker did move in between
+    np.testing.assert_allclose(seen[t][0][other], angles[t][other], atol=1e-6)  # the other joints as they are
+
+
