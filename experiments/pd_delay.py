@@ -7,11 +7,12 @@ On the simulated walker plain PD tracks closer the stiffer it is, with no optimu
 wider gain grid"): the simulation measures joint angles and rates exactly and at once. A robot reads them through
 encoders and a bus, some milliseconds late. Here the PD law of the env on its MuJoCo C twin
 (``gait_mjx.envs.mujoco_c.CWalker``, the named configs' rig, no feedforward, zero residual) acts on the joint angles
-and rates of ``control.sensing_delay_steps`` physics steps earlier (2 ms each; a delay is rounded to whole steps); the scales multiply the shipped
-gains (Kp 1200 / 800, Kd 40 / 20). Per delay and gain: hip /
+and rates of ``control.sensing_delay_steps`` physics steps earlier (2 ms each; a delay is rounded to whole steps); the scales multiply
+``BASE_GAINS`` (Kp 1200 / 800, Kd 40 / 20: the named configs' gains when this was measured; they are now Kp 4800 / 3200
+with a 2 ms delay, from this and the MJX sweeps). Per delay and gain: hip /
 knee RMSE after 3 s, the torque-rate RMS (control-rate samples, as ``gait-mjx eval``), whether the walker stayed
 up; then per delay the gain pair with the lowest hip + knee RMSE among those where every subject stayed up, without
-chatter (mean torque-rate RMS under 5 x that of the shipped gains without delay). Writes
+chatter (mean torque-rate RMS under 5 x that of BASE_GAINS without delay). Writes
 experiments/results/pd_delay_<device>.json.
 """
 
@@ -28,6 +29,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from experiments._common import device_kind, write_results  # noqa: E402
+
+# what the scales multiply (N*m/rad, N*m*s/rad): the named configs' gains when experiments/results/pd_delay_cpu.json was measured
+BASE_GAINS = {"kp_hip": 1200.0, "kd_hip": 40.0, "kp_knee": 800.0, "kd_knee": 20.0}
 
 TRANSIENT_S = 3.0
 CHATTER_FACTOR = 5.0  # chatter runs at 2,600-13,000 N*m/s, a stiff smooth PD at up to ~1,700 (measured here)
@@ -102,7 +106,7 @@ def main(argv=None) -> int:
 
     t0 = time.monotonic()
     subjects = load_references(default_reference_path(), args.subjects)
-    base = rehab_env_config()
+    base = apply_overrides(rehab_env_config(), [f"control.{k}={v}" for k, v in BASE_GAINS.items()] + ["control.sensing_delay_steps=0"])
     c = base.control
     rows = []
     for kp, kd in [(kp, kd) for kp in args.kp_scales for kd in args.kd_scales]:

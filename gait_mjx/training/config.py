@@ -105,18 +105,26 @@ def rehab_env_config() -> WalkerEnvConfig:
       plain PD walks at the subject's stride time (docs/envs.md, "The rig"). ``r_speed`` is off: the
       carriage sets the pelvis speed (the env refuses it with the treadmill on).
 
-    * PD gains Kp 1200 / 800 N*m/rad, Kd 40 / 20 N*m*s/rad (hip / knee; 4 x and 2 x the env's): the best plain
-      PD of ``gait-mjx sweep --kp-scales 1 2 4 --kd-scales 1 2`` on this rig (lowest RMSE, no fall, every
-      cycle a stride), the edge of that grid. A wider sweep (Kp up to x96) tracks closer the stiffer it is,
-      only rougher, with no optimum: the comparison against plain PD at equal torque rate is in docs/envs.md
-      ("Plain PD over a wider gain grid", experiments/pd_pareto.py).
+    * A sensing delay of one physics step (2 ms, ``control.sensing_delay_steps``): the PD reads the joints as
+      they were 2 ms ago, as a robot's sensors and bus deliver them. Without a delay plain PD tracks closer the
+      stiffer it is, with no optimum (Kp up to 96 x the env's, docs/envs.md "Plain PD over a wider gain grid"),
+      so no gain is "the best plain PD"; with it the stiff gains chatter and plain PD has a best.
+    * PD gains Kp 4800 / 3200 N*m/rad, Kd 40 / 20 N*m*s/rad (hip / knee): that best, the lowest RMSE without a
+      fall or chatter on the MJX walker under the delay, all five default subjects (``gait-mjx sweep`` with the
+      delay over Kp x4-x32 and Kd x1-x4 of 300 / 200 and 20 / 10: 0.0088 / 0.0080 rad at 802 N*m/s; stiffer or
+      Kd 80 / 40 chatters at 6,000-7,200 N*m/s; docs/envs.md "A sensing delay"). The Table 2 baseline
+      is plain PD at these gains, the best a delayed robot could run, not a weakened one.
     * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
-      MuJoCo C twin (gait_mjx/envs/feedforward.py): 4 harmonics, ILC gain 0.25, 8 iterations of 10 s each
-      scored after 3 s. PD + feedforward alone is 77 % / 64 % (hip / knee) below plain PD at plain PD's
-      torque rate (experiments/feedforward_choice.py, docs/envs.md); 10 harmonics tracked no better and
-      were a third rougher, and the 5 s window kept a gait-changing iteration for 2014007. The residual
-      (5 N*m per unit action: what is left to correct is small; 15 N*m tracked worse and was rougher,
-      docs/training.md) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside plain PD.
+      MuJoCo C twin (gait_mjx.envs.feedforward): 8 harmonics, ILC gain 0.25, 16 iterations of 10 s each
+      scored after 3 s, each iteration fitting the law's torque on the joints' present (undelayed) state at
+      every physics step (``control.feedforward_signal=undelayed``) with a 20 ms learning lead
+      (``control.feedforward_lead_s``). On the applied torque, as before, the ILC drove the *sensed* error to
+      zero and left the delay times the joint rate (PD + ff 0.0064 / 0.0066 rad, 27 % / 18 % below that PD);
+      with this signal and lead 0.0036 / 0.0026 on the C twin, at a torque rate below PD's for four subjects
+      (experiments/feedforward_choice.py --tag delay1_k4 / delay1_k4_lead, docs/envs.md "What the ILC learns
+      from"). No lead left 2014004's hip at PD's; 4 harmonics stayed at 0.006 / 0.004; 12 were rougher.
+      The residual (5 N*m per unit action) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside
+      plain PD.
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
       is largest near the errors left by that PD, 0.01-0.03 rad), an action-rate penalty ``p_smooth``
       (20 per s) for a smooth residual, and a residual-size penalty ``p_residual`` (5 per s): without it the
@@ -135,8 +143,9 @@ def rehab_env_config() -> WalkerEnvConfig:
                                     pitch_damping_nms_per_rad=100.0),
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
-        control=dataclasses.replace(env.control, kp_hip=1200.0, kd_hip=40.0, kp_knee=800.0, kd_knee=20.0,
-                                    residual_scale_nm=5.0, feedforward_iterations=8, feedforward_harmonics=4,
+        control=dataclasses.replace(env.control, kp_hip=4800.0, kd_hip=40.0, kp_knee=3200.0, kd_knee=20.0,
+                                    sensing_delay_steps=1, feedforward_signal="undelayed", feedforward_lead_s=0.02,
+                                    residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
                                     feedforward_check_s=20.0),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
