@@ -165,7 +165,7 @@ def evaluate(
             )
     results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
     results["protocol"]["deterministic_reset"] = plan.reset == "deterministic"
-    results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool))}
+    results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool, str))}
     results["rig"] = rig_summary(env_cfg)
     pplan = perturbed_plan(plan)
     if pplan is not None:

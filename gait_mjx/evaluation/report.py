@@ -100,7 +100,8 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     gains = results.get("control") or {}
     if gains:
         L.append("")
-        L.append("Control: " + ", ".join(f"{k} = {v:g}" for k, v in gains.items() if isinstance(v, (int, float)) and not isinstance(v, bool)))
+        L.append("Control: " + ", ".join(f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                                         for k, v in gains.items() if not isinstance(v, bool)))
     L.append("")
     # ---- headline: method beside ours
     ov = results.get("overall", {})
