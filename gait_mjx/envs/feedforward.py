@@ -7,7 +7,9 @@ feedforward towards it:
 
     tau_ff <- (1 - gain) * tau_ff + gain * fourier_fit(phase, tau_applied)        (per iteration)
 
-At convergence the PD part vanishes where the reference is followed, so ``tau_ff`` is the inverse dynamics
+(``control.feedforward_signal=undelayed``: instead of the applied torque of each control step, the law's torque on
+the joints' present state at every physics step, at its own phase, moved ``control.feedforward_lead_s`` earlier;
+``rollout_pd_ff``.) At convergence the PD part vanishes where the reference is followed, so ``tau_ff`` is the inverse dynamics
 of the reference *on this walker in this rig* (contacts, lifters, harness included), which the two-link
 model cannot give for a stance leg. The iteration with the lowest hip + knee RMSE is kept (iteration 0 is
 plain PD, so the result is never worse than PD on the learning rollout). The torque is a Fourier series
@@ -34,6 +36,7 @@ import dataclasses
 
 import numpy as np
 
+from gait_mjx.control.pd import FEEDFORWARD_SIGNALS
 from gait_mjx.data.fourier import fit_fourier
 
 
@@ -61,8 +64,8 @@ def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, ste
     (``control.feedforward_lead_s``): every label moved that much earlier (classic ILC's learning lead)."""
     from gait_mjx.envs.mujoco_c import CWalker
 
-    if signal not in ("applied", "undelayed"):
-        raise ValueError(f"rollout_pd_ff: signal must be 'applied' or 'undelayed', got {signal!r}")
+    if signal not in FEEDFORWARD_SIGNALS:
+        raise ValueError(f"rollout_pd_ff: signal must be one of {FEEDFORWARD_SIGNALS}, got {signal!r}")
     zero = np.zeros(env.action_size)
     hk, hr = env.layout.tracked_qpos, env.layout.tracked_ref
     w = CWalker(env, combination)

@@ -83,7 +83,10 @@ Feedforward (``control.feedforward_iterations`` > 0): a torque of the gait phase
 MuJoCo C twin (``gait_mjx.envs.feedforward``) and added to PD: torque = clip(PD + ff(phase) + residual).
 With ``control.feedforward_check_s`` > 0 the kept ILC iteration is the one that tracks best on this MJX
 walker itself (``check_on_mjx``, one batched rollout; near-equals there ranked by the C twin), not on the C
-twin alone. With ``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the
+twin alone. What each ILC iteration fits is ``control.feedforward_signal`` ("applied": the applied torque per
+control step; "undelayed", the named configs': the law's torque on the joints' present state per physics step,
+which under a sensing delay drives the true error, not the sensed one, to zero) with its labels moved
+``control.feedforward_lead_s`` earlier. With ``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the
 feedforward also adapts while walking, by feedback-error learning on the PD torque at every physics step
 (``gait_mjx.control.adaptation``), from the ILC's at every reset, at the walker's own gain
 ``WalkerSys.ff_adapt_per_cycle`` (0 on the plain-PD slots of a batched rollout).
