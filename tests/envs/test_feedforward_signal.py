@@ -12,7 +12,9 @@ from gait_mjx.envs.mujoco_c import CWalker
 from gait_mjx.envs.walker_env import WalkerEnv
 from gait_mjx.training.config import rehab_env_config
 
-PLAIN = ["control.feedforward_iterations=0", "reset.random_phase=false", "reset.noise_q_rad=0", "reset.noise_dq_radps=0"]
+# the rig without its delay and with the ILC's previous signal; each test sets what it measures
+PLAIN = ["control.feedforward_iterations=0", "reset.random_phase=false", "reset.noise_q_rad=0", "reset.noise_dq_radps=0",
+         "control.sensing_delay_steps=0", "control.feedforward_signal=applied", "control.feedforward_lead_s=0"]
 
 
 def _env(extra=()):
