@@ -21,7 +21,8 @@ ILC = dict(iterations=2, harmonics=4, gain=0.25, seconds=1.0, transient_s=0.5)  
 
 def _config():
     return apply_overrides(rehab_env_config(), ["control.feedforward_iterations=2", "control.feedforward_window_s=1",
-                                               "control.feedforward_transient_s=0.5", "control.feedforward_check_s=0"])
+                                               "control.feedforward_transient_s=0.5", "control.feedforward_check_s=0",
+                                               f"control.feedforward_harmonics={ILC['harmonics']}"])  # the ILC dict's
 
 
 @pytest.fixture(scope="module")
