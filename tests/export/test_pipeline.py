@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gait_mjx.cli import main
+from gait_mjx.training.config import rehab_env_config
 
 
 @pytest.mark.slow
@@ -30,7 +31,8 @@ def test_train_export_distill_eval_export(tmp_path, capsys):
     assert main(["export", "--run-dir", str(run), "--out", str(both), "--check-seconds", "2"]) == 0, capsys.readouterr().err
     side = json.loads(both.with_suffix(".json").read_text())
     assert side["reference"] == "inputs" and sorted(side["subjects"]) == ["2014001", "2014007"]
-    assert np.asarray(side["subjects"]["2014001"]["ref_ff_coeffs"]).shape == (4, 21)  # the cpu config's feedforward
+    h = rehab_env_config().control.feedforward_harmonics  # the cpu config's feedforward
+    assert np.asarray(side["subjects"]["2014001"]["ref_ff_coeffs"]).shape == (4, 2 * h + 1)
 
     assert main(["distill", "--run-dir", str(run), "--out-dir", str(small), "--hidden", "8", "--seconds", "0.5",
                  "--walkers", "4", "--dagger-iterations", "1", "--epochs", "2", "--no-eval"]) == 0, capsys.readouterr().err
