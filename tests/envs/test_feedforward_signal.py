@@ -65,7 +65,7 @@ def test_with_a_delay_the_undelayed_torque_reads_the_present_state(delayed):
     for _ in range(20):
         w.control_step(np.zeros(4))
     present = env.sensed_joints(w.data.qpos, w.data.qvel, xp=np)
-    assert np.abs(present - w._past[0]).max() > 1e-4  # the walker moves: the sensors lag
+    assert np.abs(present - w.sensed_by_pd()).max() > 1e-4  # the walker moves: the sensors lag
     probe = CWalker(_env(["control.kp_hip=4800", "control.kp_knee=3200"]))  # the same law without the delay
     probe.data.qpos[:], probe.data.qvel[:] = w.data.qpos, w.data.qvel
     np.testing.assert_allclose(w.undelayed_torque(w.phase, np.zeros(4)), probe.torque(w.phase, np.zeros(4)), atol=1e-9)
