@@ -15,6 +15,14 @@ feedforward then takes the load the PD was carrying and the PD's error falls; at
 torque has no component in the feedforward's ``H`` harmonics. Only the ``H`` harmonics adapt (a
 low-pass "Q filter" by construction: no torque faster than harmonic H is learnt).
 
+What it learns from (``control.feedforward_signal``, as the offline ILC): "applied" = the PD torque in the loop
+at the step's phase. Under a sensing delay of k physics steps that PD reads the joints of k steps ago against
+the present reference, so its fixed point is q(t - k dt) = q_ref(t), a true error of the delay times the joint
+rate. "undelayed" = the PD on the *delay-aligned* error, the sensed joints against the reference of the phase
+they were measured at (:func:`aligned_phases`), attributed ``control.feedforward_lead_s`` earlier (classic ILC's
+learning lead), with the torque limit's anti-windup and the lead applied as ``control.feedforward_lead_shifts``
+says (:func:`aligned_signal`): the online twin of the offline ILC's undelayed signal, with the same fixed point.
+
 Written once for both engines (``xp`` = ``jax.numpy`` or ``numpy``), as ``gait_mjx.control.pd``.
 """
 
@@ -49,3 +57,21 @@ def adapt_feedforward(coeffs: Any, pd_torque_nm: Any, phase: Any, step: Any, xp:
     n = coeffs.shape[-1]
     direction = (fourier_projection_weights(n, xp) * phase_basis(phase, n, xp)).astype(coeffs.dtype)
     return coeffs + step * pd_torque_nm[:, None] * direction[None, :]
+
+
+def aligned_phases(phase: Any, delay_steps: int, physics_dt_s: Any, lead_s: Any, stride_time_s: Any, xp: Any = jnp) -> tuple[Any, Any]:
+    """(phase of the joint state the sensors deliver at ``phase``, that is ``delay_steps`` physics steps earlier;
+    the phase its error is learnt at, ``lead_s`` earlier still), both in [0, 1)."""
+    measured = xp.mod(phase - delay_steps * physics_dt_s / stride_time_s, 1.0)
+    return measured, xp.mod(measured - lead_s / stride_time_s, 1.0)
+
+
+def aligned_signal(pd_torque_nm: Any, ff_measured_nm: Any, ff_learn_nm: Any, limit_nm: Any, xp: Any = jnp) -> Any:
+    """The "undelayed" signal learnt at the learning phase: the law's torque at the measured phase, feedforward
+    ``ff_measured_nm`` + PD ``pd_torque_nm`` clipped to +-``limit_nm`` (anti-windup: where the feedforward already
+    reaches the limit the adaptation stops pushing it further), less the feedforward at the learning phase
+    ``ff_learn_nm``. Passing ``ff_learn_nm = ff_measured_nm`` (``control.feedforward_lead_shifts=error``) leaves the
+    PD part alone, classic ILC's lead; the feedforward at the learning phase ("torque", the offline ILC's default)
+    moves the whole torque, as the ILC's fit of the sampled torques does: at x1 the adaptation then keeps the
+    ILC's fixed point."""
+    return xp.clip(ff_measured_nm + pd_torque_nm, -limit_nm, limit_nm) - ff_learn_nm

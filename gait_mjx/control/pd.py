@@ -33,6 +33,8 @@ from gait_mjx.config import check_numbers
 
 # the ILC's learning signals (ControlConfig.feedforward_signal; gait_mjx.envs.feedforward.rollout_pd_ff)
 FEEDFORWARD_SIGNALS = ("applied", "undelayed")
+# what the ILC's lead moves (ControlConfig.feedforward_lead_shifts; gait_mjx.envs.feedforward.lead_error_only)
+FEEDFORWARD_LEAD_SHIFTS = ("torque", "error")
 
 
 class ControlConfigError(ValueError):
@@ -76,9 +78,12 @@ class ControlConfig:
     # of every control step, labelled with the step's starting phase (as before); "undelayed" = at every physics
     # step, the law's torque on the joint state as it is then (not as delayed sensors read it), at that step's phase
     feedforward_signal: str = "applied"
-    # the ILC's learning lead (s): a torque sampled at time t is fitted at the phase of t - lead (classic ILC's
-    # phase lead, u_k+1(t) = u_k(t) + L e_k(t + lead)); 0 = at its own phase
+    # the ILC's learning lead (s): a torque sampled at time t is fitted at the phase of t - lead; 0 = at its own phase
     feedforward_lead_s: float = 0.0
+    # what the lead moves: "torque" = the whole sampled torque, feedforward included (u_k+1(t) = u_k(t + lead) +
+    # L e_k(t + lead), as before); "error" = only its PD part, the feedforward staying at its phase (classic ILC,
+    # u_k+1(t) = u_k(t) + L e_k(t + lead)); the same in the online adaptation (gait_mjx.control.adaptation)
+    feedforward_lead_shifts: str = "torque"
 
     def validate(self) -> None:
         check_numbers(self, "env.control", None, ControlConfigError)  # every number finite, new fields included
@@ -105,6 +110,9 @@ class ControlConfig:
                 f"control.sensing_delay_steps = {self.sensing_delay_steps!r}: expected a whole number of physics steps, 0..50")
         if not (0.0 <= self.feedforward_lead_s <= 0.1):
             raise ControlConfigError(f"control.feedforward_lead_s = {self.feedforward_lead_s!r}: expected 0 .. 0.1 s")
+        if self.feedforward_lead_shifts not in FEEDFORWARD_LEAD_SHIFTS:
+            raise ControlConfigError(
+                f"control.feedforward_lead_shifts = {self.feedforward_lead_shifts!r}: expected one of {', '.join(FEEDFORWARD_LEAD_SHIFTS)}")
         if self.feedforward_signal not in FEEDFORWARD_SIGNALS:
             raise ControlConfigError(
                 f"control.feedforward_signal = {self.feedforward_signal!r}: expected one of {', '.join(FEEDFORWARD_SIGNALS)}")

@@ -37,7 +37,7 @@ import dataclasses
 import numpy as np
 
 from gait_mjx.control.pd import FEEDFORWARD_SIGNALS
-from gait_mjx.data.fourier import fit_fourier
+from gait_mjx.data.fourier import design_matrix, fit_fourier
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,7 +61,8 @@ def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, ste
     ``control.sensing_delay_steps`` delayed sensors read it), labelled with that step's own phase. ILC on the first
     drives the mean *sensed* PD torque to zero, which leaves a true error of about the delay times the joint rate,
     and fits torques 4 physics steps (8 ms) off their phase; on the second the true error's. ``lead_s``
-    (``control.feedforward_lead_s``): every label moved that much earlier (classic ILC's learning lead)."""
+    (``control.feedforward_lead_s``): every label moved that much earlier (an ILC's learning lead; what it moves,
+    the whole torque or only its PD part: ``control.feedforward_lead_shifts``, ``lead_error_only``)."""
     from gait_mjx.envs.mujoco_c import CWalker
 
     if signal not in FEEDFORWARD_SIGNALS:
@@ -98,6 +99,19 @@ def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, ste
     return np.asarray(phases), np.asarray(taus), (float(np.mean(rm[[0, 2]])), float(np.mean(rm[[1, 3]]))), ok
 
 
+def lead_error_only(taus: np.ndarray, label_phases: np.ndarray, ff: np.ndarray, lead: float) -> np.ndarray:
+    """The torques ``taus`` [N, n_act] (N*m) of ``rollout_pd_ff``, sampled at phase ``label_phases + lead`` and
+    labelled ``label_phases``, with their feedforward part ``ff`` [n_act, 2H+1] moved back to its label
+    (``control.feedforward_lead_shifts=error``): classic ILC's lead, u_k+1(phase) = u_k(phase) + L e_k(phase + lead),
+    shifts the error (the PD part), not the feedforward already applied. Fitting the torques as sampled ("torque")
+    shifts ``ff`` too, whose fixed point leaves a PD torque of ff(phase) - ff(phase + lead) (lead times the
+    feedforward's rate). ``lead`` 0: ``taus`` unchanged."""
+    if lead == 0.0:
+        return taus
+    h = (ff.shape[-1] - 1) // 2
+    return taus - design_matrix(label_phases + lead, h) @ ff.T + design_matrix(label_phases, h) @ ff.T
+
+
 def learn_feedforward(env, combination: int, start_state, iterations: int, harmonics: int, gain: float,
                       seconds: float = 5.0, transient_s: float = 2.0, derivative_weight: float = 0.0) -> FeedforwardResult:
     """ILC on combination ``combination`` of ``env`` (a WalkerEnv) from ``start_state`` (an unbatched env state).
@@ -106,6 +120,7 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
     ``control.feedforward_signal`` (``rollout_pd_ff``) over the samples after ``transient_s`` (``derivative_weight`` > 0: a smoothing fit, see
     ``gait_mjx.data.fourier.fit_fourier``; measured by ``experiments/feedforward_choice.py --derivative-weights``)."""
     ff = np.zeros((env.action_size, 2 * harmonics + 1))
+    lead = env.config.control.feedforward_lead_s / float(env.subjects[env.combinations[combination][0]].stride_time_s)  # phase, as rollout_pd_ff's
     best, best_err, history, candidates = ff.copy(), np.inf, [], []
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
@@ -117,6 +132,8 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
         if sum(err) < best_err:
             best, best_err = ff.copy(), sum(err)
         if it < iterations and ok:
+            if env.config.control.feedforward_lead_shifts == "error":
+                taus = lead_error_only(taus, phases, ff, lead)
             fit = fit_fourier(phases, taus, harmonics, derivative_weight)
             ff = (1.0 - gain) * ff + gain * fit
     best_it = int(np.argmin([sum(h) for h in history]))

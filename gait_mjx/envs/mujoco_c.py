@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, aligned_phases, aligned_signal
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval_np
 from gait_mjx.envs.walker_env import WalkerEnv
@@ -123,6 +123,21 @@ class CWalker:
         ``control.sensing_delay_steps`` > 0 the law in the loop reads the state of k physics steps ago)."""
         return self._torque(phase, action, self._sensed_now())[0]
 
+    def aligned_feedback(self, phase: float) -> tuple[np.ndarray, float]:
+        """The online adaptation's "undelayed" signal at reference ``phase`` (``WalkerEnv._aligned_feedback``): the PD
+        torque of what the sensors deliver now against the reference of the phase it was measured at, made the
+        adaptation's signal with the feedforward in force (``aligned_signal``); and the phase it is learnt at."""
+        env = self.env
+        measured, learn = aligned_phases(phase, env.sensing_delay_steps, env.physics_dt, env.config.control.feedforward_lead_s,
+                                         self.stride_time_s, xp=np)
+        L, sensed = env.layout, self.sensed_by_pd()
+        q, dq = fourier_eval_np(self._coeffs, measured)
+        pd = pd_torque(sensed[0], sensed[1], q[L.act_ref], dq[L.act_ref] / self.stride_time_s, self._kp, self._kd)
+        ff = self._ff if self._ff is not None else np.zeros((pd.shape[0], 3))
+        ff_m = fourier_eval_np(ff, measured)[0]
+        ff_l = ff_m if env.config.control.feedforward_lead_shifts == "error" else fourier_eval_np(ff, learn)[0]
+        return aligned_signal(pd, ff_m, ff_l, self._lim, xp=np), float(learn)
+
     def _torque(self, phase: float, action: np.ndarray, sensed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(applied torque, its PD part), as ``WalkerEnv._torque``; ``sensed`` [2, n_act]: the joint state the PD
         reads (default: the sensors' pipeline's, as the loop runs)."""
@@ -149,14 +164,18 @@ class CWalker:
         env = self.env
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         rate = 1.0 / self.stride_time_s
+        adapting = bool(self._adapt_step) and self._ff is not None
+        aligned = env.config.control.feedforward_signal == "undelayed"
         tau, fb = self._torque(self.phase, action)
         for j in range(env.substeps):
             ph = (self.phase + j * env.physics_dt * rate) % 1.0
             if env.config.control.pd_at_physics_rate:
                 tau, fb = self._torque(ph, action)
+            if adapting:  # what this physics step teaches the feedforward (as WalkerEnv.step)
+                signal, ph_learn = self.aligned_feedback(ph) if aligned else (fb, ph)
             self.step_torque(tau)
-            if self._adapt_step and self._ff is not None:
-                self._ff = adapt_feedforward(self._ff, fb, ph, self._adapt_step, xp=np)
+            if adapting:
+                self._ff = adapt_feedforward(self._ff, signal, ph_learn, self._adapt_step, xp=np)
             if on_physics_step is not None:
                 on_physics_step()
         self.phase = (self.phase + env.dt * rate) % 1.0

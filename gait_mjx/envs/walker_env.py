@@ -87,9 +87,11 @@ twin alone. What each ILC iteration fits is ``control.feedforward_signal`` ("app
 control step; "undelayed", the named configs': the law's torque on the joints' present state per physics step,
 which under a sensing delay drives the true error, not the sensed one, to zero) with its labels moved
 ``control.feedforward_lead_s`` earlier. With ``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the
-feedforward also adapts while walking, by feedback-error learning on the PD torque at every physics step
-(``gait_mjx.control.adaptation``), from the ILC's at every reset, at the walker's own gain
-``WalkerSys.ff_adapt_per_cycle`` (0 on the plain-PD slots of a batched rollout).
+feedforward also adapts while walking, by feedback-error learning at every physics step
+(``gait_mjx.control.adaptation``) on the signal ``control.feedforward_signal`` names ("applied": the loop's PD
+torque; "undelayed": the PD on the delay-aligned error, learnt ``feedforward_lead_s`` earlier), from the ILC's
+at every reset, at the walker's own gain ``WalkerSys.ff_adapt_per_cycle`` (0 on the plain-PD slots of a batched
+rollout).
 """
 
 from __future__ import annotations
@@ -105,7 +107,7 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, aligned_phases, aligned_signal
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval, fourier_eval_np
 from gait_mjx.data.reference import GaitReference, ReferenceError, SubjectReference, reference_state
@@ -543,6 +545,20 @@ class WalkerEnv(Env):
             )
         return compose_torque(pd, action, self.config.control.residual_scale_nm, sys.torque_limit_nm, grav), fb
 
+    def _aligned_feedback(self, sys: WalkerSys, ff: jax.Array, sensed: jax.Array, phase: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The online adaptation's "undelayed" signal at reference ``phase`` (its NumPy twin:
+        ``CWalker.aligned_feedback``): (the PD torque [n_act] of the ``sensed`` [2, n_act] joints against the reference
+        of the phase they were measured at, as ``gait_mjx.control.adaptation.aligned_signal`` makes it with the feedforward
+        ``ff``; the phase it is learnt at, ``control.feedforward_lead_s`` earlier: ``aligned_phases``)."""
+        L = self.layout
+        measured, learn = aligned_phases(phase, self.sensing_delay_steps, self._phys_dt, self.config.control.feedforward_lead_s,
+                                         sys.ref.stride_time_s)
+        rs = reference_state(sys.ref, measured)
+        pd = pd_torque(sensed[0], sensed[1], rs.q[L.act_ref], rs.dq[L.act_ref], sys.kp, sys.kd)
+        ff_m = fourier_eval(ff, measured)[0]
+        ff_l = ff_m if self.config.control.feedforward_lead_shifts == "error" else fourier_eval(ff, learn)[0]
+        return aligned_signal(pd, ff_m, ff_l, sys.torque_limit_nm), learn
+
     def sensed_joints(self, qpos, qvel, xp=jnp):
         """[2, n_act]: the actuated joints' angles and rates of ``qpos`` / ``qvel``, what the sensors read at this
         step (the entries of ``state.info["sensed"]``); NumPy or JAX arrays alike."""
@@ -658,6 +674,7 @@ class WalkerEnv(Env):
         adapting = self.uses_feedforward_adaptation
         ff0 = state.info["ff_adapt"] if adapting else None
         step_size = adapt_step_size(sys.ff_adapt_per_cycle, self._phys_dt, sys.ref.stride_time_s)  # 0 where the slot's feedforward is off
+        aligned = cfg.control.feedforward_signal == "undelayed"  # adapt on the delay-aligned error, not the loop's PD
         delayed = self.sensing_delay_steps > 0
         past0 = state.info["sensed"] if delayed else None  # [k, 2, n_act]: the k physics steps before this one, oldest first
         tau_hold, fb_hold = self._torque(sys, d0, phase0, action, ff0, past0[0] if delayed else None)
@@ -669,12 +686,15 @@ class WalkerEnv(Env):
                 tau, fb = self._torque(sys, d, ph, action, ff, past[0] if delayed else None)
             else:
                 tau, fb = tau_hold, fb_hold
+            if adapting:  # what this physics step teaches the feedforward (gait_mjx.control.adaptation)
+                signal, ph_learn = (self._aligned_feedback(sys, ff, past[0] if delayed else self.sensed_joints(d.qpos, d.qvel), ph)
+                                    if aligned else (fb, ph))
             if delayed:  # this step's state joins the sensors' pipeline; the oldest leaves it
                 past = jnp.concatenate([past[1:], self.sensed_joints(d.qpos, d.qvel)[None].astype(past.dtype)])
             d = self.apply_rig(sys, d)
             d = mjx.step(m, d.replace(ctrl=tau))
-            if adapting:  # feedback-error learning on this physics step's PD torque (gait_mjx.control.adaptation)
-                ff = adapt_feedforward(ff, fb, ph, step_size)
+            if adapting:  # feedback-error learning on this physics step's signal
+                ff = adapt_feedforward(ff, signal, ph_learn, step_size)
             return (d, tau_sq + jnp.square(tau), ff, past), tau
 
         (d, tau_sq, ff_new, past_new), taus = jax.lax.scan(

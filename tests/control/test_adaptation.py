@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gait_mjx.config import apply_overrides
-from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, phase_basis
-from gait_mjx.control.pd import ControlConfigError
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, aligned_phases, aligned_signal, phase_basis
+from gait_mjx.control.pd import ControlConfigError, pd_torque
 from gait_mjx.data.fourier import fit_fourier
 from gait_mjx.training.config import rehab_env_config
 
@@ -53,6 +53,50 @@ def test_numpy_and_jax_are_one_law():
         c_jx = adapt_feedforward(c_jx, jnp.asarray(t, jnp.float32), i / 20, step)
     np.testing.assert_allclose(np.asarray(c_jx), c_np, rtol=1e-5, atol=1e-6)
     assert phase_basis(0.25, 2 * H + 1, np).shape == (2 * H + 1,)
+
+
+def test_the_aligned_phases_go_back_by_the_delay_and_then_the_lead_and_wrap():
+    measured, learn = aligned_phases(0.5, 2, DT_S, 0.02, 1.0, xp=np)
+    np.testing.assert_allclose([measured, learn], [0.5 - 2 * DT_S, 0.5 - 2 * DT_S - 0.02])
+    measured, learn = aligned_phases(0.001, 1, DT_S, 0.0, 1.0, xp=np)
+    np.testing.assert_allclose([measured, learn], [0.999, 0.999])
+    jm, jl = aligned_phases(jnp.float32(0.3), 1, DT_S, 0.01, STRIDE_S)
+    np.testing.assert_allclose([float(jm), float(jl)], aligned_phases(0.3, 1, DT_S, 0.01, STRIDE_S, xp=np), atol=1e-6)
+
+
+def test_a_walker_that_tracks_exactly_teaches_nothing_on_the_aligned_error_but_does_on_the_loops():
+    """A joint that follows its reference exactly, read by sensors k physics steps late: the loop's PD (sensed
+    against the present reference) sees delay x rate and would teach it; the delay-aligned PD sees zero."""
+    q_ref = lambda ph: 0.4 * np.sin(2 * np.pi * ph)  # rad
+    dq_ref = lambda ph: 0.4 * 2 * np.pi * np.cos(2 * np.pi * ph) / STRIDE_S  # rad/s
+    k, kp, kd = 3, 4800.0, 40.0
+    for ph in np.linspace(0.0, 1.0, 17, endpoint=False):
+        delivered = ph - k * DT_S / STRIDE_S  # the phase of the state the sensors deliver now
+        q, dq = q_ref(delivered), dq_ref(delivered)
+        loop = pd_torque(q, dq, q_ref(ph), dq_ref(ph), kp, kd)
+        measured, _ = aligned_phases(ph, k, DT_S, 0.02, STRIDE_S, xp=np)
+        aligned = pd_torque(q, dq, q_ref(measured), dq_ref(measured), kp, kd)
+        assert abs(aligned) < 1e-6
+        if abs(np.cos(2 * np.pi * ph)) > 0.5:  # where the joint moves: Kp x delay x rate
+            assert abs(loop) > 0.5 * kp * k * DT_S * abs(dq_ref(ph))
+
+
+def test_the_torque_limit_stops_the_adaptation_pushing_past_it():
+    lim = np.array([80.0, 80.0])
+    ff = np.array([70.0, -10.0])
+    np.testing.assert_allclose(aligned_signal(np.array([20.0, 5.0]), ff, ff, lim, xp=np), [10.0, 5.0])
+    ff = np.array([85.0, -60.0])
+    np.testing.assert_allclose(aligned_signal(np.array([30.0, -30.0]), ff, ff, lim, xp=np), [-5.0, -20.0])
+    np.testing.assert_allclose(np.asarray(aligned_signal(jnp.array([20.0]), jnp.array([70.0]), jnp.array([70.0]), jnp.array([80.0]))), [10.0])
+
+
+def test_a_torque_lead_teaches_the_feedforwards_own_advance_and_an_error_lead_does_not():
+    """With no PD torque left, "error" (the feedforward at its own phase) teaches nothing; "torque" teaches
+    ff(measured) - ff(learnt), the feedforward moving towards its own time-advanced copy (the offline ILC's fit)."""
+    lim = np.array([80.0])
+    ff_m, ff_l = np.array([12.0]), np.array([10.0])
+    np.testing.assert_allclose(aligned_signal(np.zeros(1), ff_m, ff_m, lim, xp=np), [0.0])
+    np.testing.assert_allclose(aligned_signal(np.zeros(1), ff_m, ff_l, lim, xp=np), [2.0])
 
 
 @pytest.mark.parametrize("override", ["control.feedforward_adapt_per_cycle=-0.1", "control.feedforward_adapt_per_cycle=1.5",

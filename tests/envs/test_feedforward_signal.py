@@ -1,4 +1,5 @@
-"""What the ILC learns from (control.feedforward_signal, control.feedforward_lead_s; gait_mjx.envs.feedforward)."""
+"""What the ILC learns from (control.feedforward_signal, control.feedforward_lead_s, control.feedforward_lead_shifts;
+gait_mjx.envs.feedforward)."""
 
 import jax
 import numpy as np
@@ -7,7 +8,8 @@ import pytest
 from gait_mjx.config import apply_overrides
 from gait_mjx.control.pd import ControlConfigError
 from gait_mjx.data.reference import default_reference_path, load_references
-from gait_mjx.envs.feedforward import learn_feedforward, rollout_pd_ff
+from gait_mjx.data.fourier import design_matrix, fit_fourier
+from gait_mjx.envs.feedforward import lead_error_only, learn_feedforward, rollout_pd_ff
 from gait_mjx.envs.mujoco_c import CWalker
 from gait_mjx.envs.walker_env import WalkerEnv
 from gait_mjx.training.config import rehab_env_config
@@ -85,8 +87,24 @@ def test_under_a_delay_ilc_on_the_undelayed_signal_tracks_the_knee_closer(delaye
     assert u.rmse_rad[-1][1] < 0.8 * a.rmse_rad[-1][1]
 
 
+def test_an_error_lead_moves_only_the_pd_part_and_a_torque_lead_moves_the_feedforward_too():
+    """Torques sampled at phase + lead and labelled phase: a pure feedforward (no PD torque) fits back to itself
+    with the error lead and to its own advanced copy with the torque lead; the PD part is moved either way."""
+    h, lead = 3, 0.05
+    rng = np.random.default_rng(0)
+    ff = rng.normal(0.0, 5.0, (2, 2 * h + 1))
+    labels = np.linspace(0.0, 1.0, 400, endpoint=False)
+    sampled_ff = design_matrix(labels + lead, h) @ ff.T  # [N, 2]: what the law applied at the sampled phases
+    np.testing.assert_allclose(fit_fourier(labels, lead_error_only(sampled_ff, labels, ff, lead), h), ff, atol=1e-9)
+    advanced = fit_fourier(labels, sampled_ff, h)
+    assert np.abs(advanced - ff).max() > 0.1  # "torque": the feedforward moved by the lead
+    pd = 2.0 * np.cos(2 * np.pi * (labels + lead))[:, None] * np.ones(2)
+    np.testing.assert_allclose(lead_error_only(sampled_ff + pd, labels, ff, lead) - lead_error_only(sampled_ff, labels, ff, lead), pd, atol=1e-9)
+    np.testing.assert_array_equal(lead_error_only(sampled_ff, labels, ff, 0.0), sampled_ff)
+
+
 @pytest.mark.parametrize("override", ["control.feedforward_signal=sensed", "control.feedforward_lead_s=-0.01",
-                                      "control.feedforward_lead_s=0.2"])
+                                      "control.feedforward_lead_s=0.2", "control.feedforward_lead_shifts=phase"])
 def test_bad_signal_settings_name_the_key(override):
     key = override.split("=")[0]
     with pytest.raises(ControlConfigError, match=key.replace(".", r"\.")):
