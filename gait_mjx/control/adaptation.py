@@ -51,11 +51,24 @@ def adapt_step_size(gain_per_cycle: Any, physics_dt_s: Any, stride_time_s: Any) 
     return gain_per_cycle * physics_dt_s / stride_time_s
 
 
-def adapt_feedforward(coeffs: Any, pd_torque_nm: Any, phase: Any, step: Any, xp: Any = jnp) -> Any:
+def harmonics_mask(n_coeffs: int, harmonics: int, xp: Any = jnp) -> Any:
+    """[2H+1] ones on a0 and on the cos / sin terms of harmonics 1..``harmonics``, zeros above (0 = all H)."""
+    h = (n_coeffs - 1) // 2
+    k = xp.arange(1, h + 1)
+    keep = (k <= (harmonics or h)).astype(xp.float32)
+    return xp.concatenate([xp.ones(1), keep, keep])
+
+
+def adapt_feedforward(coeffs: Any, pd_torque_nm: Any, phase: Any, step: Any, xp: Any = jnp, harmonics: int = 0) -> Any:
     """``coeffs`` [n_act, 2H+1] (N*m) after one physics step of feedback-error learning on the PD torque
-    ``pd_torque_nm`` [n_act] (N*m) at ``phase``, with ``step`` from :func:`adapt_step_size`."""
+    ``pd_torque_nm`` [n_act] (N*m) at ``phase``, with ``step`` from :func:`adapt_step_size`; only the harmonics
+    up to ``harmonics`` adapt (``control.feedforward_adapt_harmonics``; 0 = all of the feedforward's), the rest
+    keep the ILC's values: a narrower Q filter of the online loop."""
     n = coeffs.shape[-1]
-    direction = (fourier_projection_weights(n, xp) * phase_basis(phase, n, xp)).astype(coeffs.dtype)
+    direction = fourier_projection_weights(n, xp) * phase_basis(phase, n, xp)
+    if harmonics:
+        direction = direction * harmonics_mask(n, harmonics, xp)
+    direction = direction.astype(coeffs.dtype)
     return coeffs + step * pd_torque_nm[:, None] * direction[None, :]
 
 

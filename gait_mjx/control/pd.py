@@ -71,6 +71,8 @@ class ControlConfig:
     # (gait_mjx.control.adaptation): this fraction of the way to the PD torque's Fourier fit per stride,
     # from the ILC's feedforward at every reset; 0 = the ILC's feedforward held fixed
     feedforward_adapt_per_cycle: float = 0.0
+    # the online adaptation moves only the feedforward's harmonics 1..this (and its mean); 0 = all of them
+    feedforward_adapt_harmonics: int = 0
     # the PD reads the joint angles and rates of this many physics steps ago (a robot's sensing and bus delay;
     # 0 = the state of this very step, as before); the observation and the reward read the present state
     sensing_delay_steps: int = 0
@@ -102,6 +104,10 @@ class ControlConfig:
         if not (0 <= self.feedforward_adapt_per_cycle <= 1):
             raise ControlConfigError(
                 f"control.feedforward_adapt_per_cycle = {self.feedforward_adapt_per_cycle!r}: expected 0 (off) .. 1 per stride")
+        if not (isinstance(self.feedforward_adapt_harmonics, int) and 0 <= self.feedforward_adapt_harmonics <= self.feedforward_harmonics):
+            raise ControlConfigError(
+                f"control.feedforward_adapt_harmonics = {self.feedforward_adapt_harmonics!r}: expected a whole number 0 (all) .. "
+                f"feedforward_harmonics ({self.feedforward_harmonics})")
         if self.feedforward_adapt_per_cycle > 0 and self.feedforward_iterations == 0:
             raise ControlConfigError(
                 "control.feedforward_adapt_per_cycle > 0 adapts the ILC's feedforward: set control.feedforward_iterations > 0")

@@ -175,7 +175,8 @@ class CWalker:
                 signal, ph_learn = self.aligned_feedback(ph) if aligned else (fb, ph)
             self.step_torque(tau)
             if adapting:
-                self._ff = adapt_feedforward(self._ff, signal, ph_learn, self._adapt_step, xp=np)
+                self._ff = adapt_feedforward(self._ff, signal, ph_learn, self._adapt_step, xp=np,
+                                             harmonics=env.config.control.feedforward_adapt_harmonics)
             if on_physics_step is not None:
                 on_physics_step()
         self.phase = (self.phase + env.dt * rate) % 1.0

@@ -694,7 +694,7 @@ class WalkerEnv(Env):
             d = self.apply_rig(sys, d)
             d = mjx.step(m, d.replace(ctrl=tau))
             if adapting:  # feedback-error learning on this physics step's signal
-                ff = adapt_feedforward(ff, signal, ph_learn, step_size)
+                ff = adapt_feedforward(ff, signal, ph_learn, step_size, harmonics=cfg.control.feedforward_adapt_harmonics)
             return (d, tau_sq + jnp.square(tau), ff, past), tau
 
         (d, tau_sq, ff_new, past_new), taus = jax.lax.scan(

@@ -20,6 +20,9 @@ def register(subparsers) -> None:
                    "every subject's values in the sidecar)")
     p.add_argument("--check-seconds", type=float, default=10.0, metavar="S",
                    help="length of the MJX rollout and of the closed-loop run on the MuJoCo C walker (default 10)")
+    p.add_argument("--hold-feedforward", action="store_true",
+                   help="a run whose feedforward adapts online (env.control.feedforward_adapt_per_cycle > 0): export the "
+                   "law with the ILC's feedforward held fixed (the graph has no adaptation); the checks then hold it too")
     p.set_defaults(func=_export)
 
     d = subparsers.add_parser(
@@ -44,7 +47,7 @@ def _export(args: argparse.Namespace) -> int:
     from gait_mjx.export.onnx_export import check_out_path, export_run
 
     check_out_path(args.out)  # before anything is loaded
-    export_run(args.run_dir, args.out, subject=args.subject, check_seconds=args.check_seconds)
+    export_run(args.run_dir, args.out, subject=args.subject, check_seconds=args.check_seconds, hold_feedforward=args.hold_feedforward)
     return 0
 
 

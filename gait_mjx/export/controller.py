@@ -108,7 +108,8 @@ class LawSpec:
                               "subtree centres of mass, no sensor gives them); expected false")
         if ctl.feedforward_adapt_per_cycle > 0:
             raise ExportError(f"{where}: env.control.feedforward_adapt_per_cycle = {ctl.feedforward_adapt_per_cycle!r} cannot "
-                              "be exported (the exported law holds the feedforward fixed); expected 0")
+                              "be exported (the exported law holds the feedforward fixed); pass --hold-feedforward to export "
+                              "the law with the ILC's feedforward held (its checks then run the env without adaptation), or expected 0")
         actuated = actuated_names(cfg.model)
         kp, kd, lim = (tuple(float(v) for v in np.asarray(x)) for x in ctl.gains(cfg.model.ankle_driven))
         return cls(actuated=tuple(actuated), kp=kp, kd=kd, limit_nm=lim, residual_scale_nm=float(ctl.residual_scale_nm),

@@ -151,8 +151,10 @@ def _subject_act(policy, subject: str | None) -> Callable:
     return policy.subject_act(ids.index(subject))
 
 
-def prepare(policy, subject: str | None = None, log: Callable[[str], None] = print) -> Prepared:
-    """Build the env of ``policy``'s run (its subjects, or ``subject``), the law and its ONNX graph."""
+def prepare(policy, subject: str | None = None, log: Callable[[str], None] = print, hold_feedforward: bool = False) -> Prepared:
+    """Build the env of ``policy``'s run (its subjects, or ``subject``), the law and its ONNX graph.
+    ``hold_feedforward``: a run whose feedforward adapts online (``control.feedforward_adapt_per_cycle`` > 0) is
+    exported with the ILC's feedforward held fixed, and its env (the checks' reference) holds it too."""
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.evaluation.rollouts import eval_env_config
 
@@ -162,6 +164,10 @@ def prepare(policy, subject: str | None = None, log: Callable[[str], None] = pri
         raise ExportError(f"--subject {subject!r} is not in the run's reference ({pathlib.Path(str(where)) / 'reference.json'} "
                           f"holds {ids})")
     cfg = eval_env_config(policy.env_config)
+    if hold_feedforward and cfg.control.feedforward_adapt_per_cycle > 0:
+        log(f"export: --hold-feedforward: the run adapts its feedforward online ({cfg.control.feedforward_adapt_per_cycle:g} per "
+            "stride); the graph and its checks hold the ILC's feedforward fixed")
+        cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, feedforward_adapt_per_cycle=0.0))
     spec = C.LawSpec.from_env_config(cfg, where=f"{where}/config.json")
     subjects = [s for s in policy.subjects if subject is None or s.subject_id == subject]
     t0 = time.time()
@@ -326,8 +332,9 @@ def check_run_dir(run_dir, subject: str | None) -> None:
 
 
 def export_run(run_dir, out, subject: str | None = None, check_seconds: float = CHECK_SECONDS,
-               log: Callable[[str], None] = print, policy=None) -> dict[str, Any]:
-    """Export the run in ``run_dir`` (or ``policy``, a TrainedPolicy-like object) to ``out``; returns the sidecar."""
+               log: Callable[[str], None] = print, policy=None, hold_feedforward: bool = False) -> dict[str, Any]:
+    """Export the run in ``run_dir`` (or ``policy``, a TrainedPolicy-like object) to ``out``; returns the sidecar
+    (``hold_feedforward``: see :func:`prepare`)."""
     out = check_out_path(out)
     if not (check_seconds > 0):
         raise ExportError(f"--check-seconds {check_seconds}: must be > 0")
@@ -336,7 +343,7 @@ def export_run(run_dir, out, subject: str | None = None, check_seconds: float = 
 
         check_run_dir(run_dir, subject)
         policy = load_run(run_dir)
-    p = prepare(policy, subject, log)
+    p = prepare(policy, subject, log, hold_feedforward)
     annotate(p.model, p.io, {"run_dir": str(getattr(policy, "run_dir", "")), "epoch": str(getattr(policy, "epoch", "")),
                              "subject": subject or "", "call_protocol": call_protocol(p.spec),
                              "sidecar": out.with_suffix(".json").name})
@@ -366,6 +373,7 @@ def export_run(run_dir, out, subject: str | None = None, check_seconds: float = 
         "format": FORMAT,
         "run_dir": str(getattr(policy, "run_dir", "")), "epoch": int(getattr(policy, "epoch", -1)),
         "subject": subject, "reference": "baked" if subject is not None else "inputs",
+        "feedforward_held": bool(hold_feedforward and policy.env_config.control.feedforward_adapt_per_cycle > 0),
         "subjects": {k.subject_id: {"stride_time_s": k.stride_time_s, "speed_mps": k.speed_mps, "leg_length_m": k.leg_length_m,
                                     **({} if subject is not None else {n: v.tolist() for n, v in k.arrays().items()})}
                      for k in p.consts},

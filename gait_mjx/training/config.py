@@ -125,6 +125,15 @@ def rehab_env_config() -> WalkerEnvConfig:
       from"). No lead left 2014004's hip at PD's; 4 harmonics stayed at 0.006 / 0.004; 12 were rougher.
       The residual (5 N*m per unit action) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside
       plain PD.
+    * The feedforward adapts while walking (``control.feedforward_adapt_per_cycle=0.25``: a quarter of the way
+      per stride, from the ILC's at every reset), by feedback-error learning on the same undelayed signal: the
+      PD on the delay-aligned error (the sensed joints against the reference of the phase they were measured at),
+      with the ILC's lead and the torque limit's anti-windup (gait_mjx.control.adaptation). The robot does not
+      know a +-5 % link-mass error; the ILC's feedforward, learnt on the nominal walker, is then off by that mass's
+      torque. On the delayed PD torque the adaptation diverged (gain 0.5: 2014001 / 2014004 at 0.28 / 0.11 rad).
+      ``gait-mjx sweep --mass-scales 0.95 1 1.05`` on the five subjects, worst change against x1, PD + ff hip /
+      knee: +54 % / +106 % held fixed, +45 / +39 % at 0.1, +32 / +9 % at 0.25, +47 / +11 % at 0.5, +66 / +72 %
+      adapting harmonics 1-4 only (docs/envs.md "Adapting the feedforward while walking").
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
       is largest near the errors left by that PD, 0.01-0.03 rad), an action-rate penalty ``p_smooth``
       (20 per s) for a smooth residual, and a residual-size penalty ``p_residual`` (5 per s): without it the
@@ -147,7 +156,7 @@ def rehab_env_config() -> WalkerEnvConfig:
                                     sensing_delay_steps=1, feedforward_signal="undelayed", feedforward_lead_s=0.02,
                                     residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
-                                    feedforward_check_s=20.0),
+                                    feedforward_check_s=20.0, feedforward_adapt_per_cycle=0.25),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
                                    p_smooth=20.0, p_residual=5.0),
     )

@@ -42,6 +42,22 @@ def test_a_torque_above_the_feedforwards_harmonics_is_not_learnt():
     assert np.abs(moved).max() < 1e-9  # the Fourier basis is the loop's low-pass filter
 
 
+def test_a_narrower_adaptation_leaves_the_harmonics_above_it_as_they_were():
+    def tau(ph):
+        return np.array([1.0 + np.cos(2 * np.pi * ph) + np.cos(2 * np.pi * 3 * ph), 0.0])
+
+    c0 = np.random.default_rng(2).normal(size=(2, 2 * H + 1))
+    full = _one_stride(tau, 1.0, c0)
+    n = int(round(STRIDE_S / DT_S))
+    c, step = c0.copy(), adapt_step_size(1.0, DT_S, STRIDE_S)
+    for i in range(n):
+        c = adapt_feedforward(c, tau(i / n), i / n, step, xp=np, harmonics=2)
+    moved = c - c0
+    np.testing.assert_allclose(moved[:, [0, 1, 2, 1 + H, 2 + H]], (full - c0)[:, [0, 1, 2, 1 + H, 2 + H]], atol=1e-9)
+    np.testing.assert_array_equal(moved[:, [3, 4, 3 + H, 4 + H]], 0.0)  # harmonic 3's cos stayed the ILC's
+    assert abs((full - c0)[0, 3]) > 0.5
+
+
 def test_numpy_and_jax_are_one_law():
     rng = np.random.default_rng(0)
     c0 = rng.normal(size=(2, 2 * H + 1))
@@ -100,9 +116,10 @@ def test_a_torque_lead_teaches_the_feedforwards_own_advance_and_an_error_lead_do
 
 
 @pytest.mark.parametrize("override", ["control.feedforward_adapt_per_cycle=-0.1", "control.feedforward_adapt_per_cycle=1.5",
-                                      "control.feedforward_adapt_per_cycle=nan"])
+                                      "control.feedforward_adapt_per_cycle=nan", "control.feedforward_adapt_harmonics=-1",
+                                      "control.feedforward_adapt_harmonics=99"])
 def test_bad_adaptation_settings_name_the_key(override):
-    with pytest.raises(ValueError, match="control.feedforward_adapt_per_cycle"):  # a one-line error naming the key
+    with pytest.raises(ValueError, match=override.split("=")[0].replace(".", r"\.")):  # a one-line error naming the key
         apply_overrides(rehab_env_config(), [override]).validate()
 
 

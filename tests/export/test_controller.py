@@ -105,7 +105,7 @@ def test_gravity_compensation_is_refused(env_config):
 def test_an_adapting_feedforward_is_refused(env_config):
     ctl = dataclasses.replace(env_config.control, feedforward_iterations=max(1, env_config.control.feedforward_iterations),
                               feedforward_adapt_per_cycle=0.25)
-    with pytest.raises(C.ExportError, match="feedforward_adapt_per_cycle = 0.25 cannot be exported"):
+    with pytest.raises(C.ExportError, match="feedforward_adapt_per_cycle = 0.25 cannot be exported.*--hold-feedforward"):
         C.LawSpec.from_env_config(dataclasses.replace(env_config, control=ctl))
 
 

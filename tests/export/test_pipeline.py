@@ -22,13 +22,17 @@ def test_train_export_distill_eval_export(tmp_path, capsys):
             "--set", "ddpg.critic_hidden=16", "--set", "run.total_env_steps=40"]
     assert main(argv) == 0, capsys.readouterr().err
     out = tmp_path / "g" / "one.onnx"
-    assert main(["export", "--run-dir", str(run), "--out", str(out), "--subject", "2014007", "--check-seconds", "3"]) == 0, \
+    # the cpu config adapts its feedforward online, which the graph does not: refused unless held, by name
+    assert main(["export", "--run-dir", str(run), "--out", str(out), "--subject", "2014007", "--check-seconds", "3"]) == 2
+    assert "--hold-feedforward" in capsys.readouterr().err and not out.exists()
+    held = ["--hold-feedforward"]
+    assert main(["export", "--run-dir", str(run), "--out", str(out), "--subject", "2014007", "--check-seconds", "3"] + held) == 0, \
         capsys.readouterr().err
     side = json.loads(out.with_suffix(".json").read_text())
-    assert side["checks"]["recorded_states"]["passed"] and side["checks"]["closed_loop"]["passed"]
+    assert side["checks"]["recorded_states"]["passed"] and side["checks"]["closed_loop"]["passed"] and side["feedforward_held"]
     assert side["reference"] == "baked" and list(side["subjects"]) == ["2014007"] and side["actor_parameters"] == 34 * 16 + 16 + 16 * 4 + 4
     both = tmp_path / "g" / "both.onnx"
-    assert main(["export", "--run-dir", str(run), "--out", str(both), "--check-seconds", "2"]) == 0, capsys.readouterr().err
+    assert main(["export", "--run-dir", str(run), "--out", str(both), "--check-seconds", "2"] + held) == 0, capsys.readouterr().err
     side = json.loads(both.with_suffix(".json").read_text())
     assert side["reference"] == "inputs" and sorted(side["subjects"]) == ["2014001", "2014007"]
     h = rehab_env_config().control.feedforward_harmonics  # the cpu config's feedforward
@@ -40,5 +44,5 @@ def test_train_export_distill_eval_export(tmp_path, capsys):
     assert main(["eval", "--run-dir", str(small), "--no-heldout", "--mass-scales", "1.0", "--transient-cycles", "0",
                  "--keep-cycles", "1", "--steps", "20", "--videos", "0", "--no-figures"]) == 0, capsys.readouterr().err
     assert main(["export", "--run-dir", str(small), "--out", str(tmp_path / "s.onnx"), "--subject", "2014001",
-                 "--check-seconds", "1"]) == 0, capsys.readouterr().err
+                 "--check-seconds", "1"] + held) == 0, capsys.readouterr().err
     assert json.loads((tmp_path / "s.json").read_text())["actor_hidden"] == [8]
