@@ -67,9 +67,9 @@ class ControlConfig:
     # > 0: every ILC iteration's feedforward is also run this many seconds on the MJX walker itself (one
     # batched rollout, scored after feedforward_transient_s) and the best there is kept; 0 = the C twin's best
     feedforward_check_s: float = 0.0
-    # > 0: the feedforward also adapts online, per physics step, by feedback-error learning on the PD torque
-    # (gait_mjx.control.adaptation): this fraction of the way to the PD torque's Fourier fit per stride,
-    # from the ILC's feedforward at every reset; 0 = the ILC's feedforward held fixed
+    # > 0: the feedforward (if any: ignored with feedforward_iterations = 0) also adapts online, per physics step,
+    # by feedback-error learning on feedforward_signal's signal (gait_mjx.control.adaptation): this fraction of the
+    # way to its Fourier fit per stride, from the ILC's feedforward at every reset; 0 = the ILC's feedforward held fixed
     feedforward_adapt_per_cycle: float = 0.0
     # the online adaptation moves only the feedforward's harmonics 1..this (and its mean); 0 = all of them
     feedforward_adapt_harmonics: int = 0
@@ -108,9 +108,6 @@ class ControlConfig:
             raise ControlConfigError(
                 f"control.feedforward_adapt_harmonics = {self.feedforward_adapt_harmonics!r}: expected a whole number 0 (all) .. "
                 f"feedforward_harmonics ({self.feedforward_harmonics})")
-        if self.feedforward_adapt_per_cycle > 0 and self.feedforward_iterations == 0:
-            raise ControlConfigError(
-                "control.feedforward_adapt_per_cycle > 0 adapts the ILC's feedforward: set control.feedforward_iterations > 0")
         if not (isinstance(self.sensing_delay_steps, int) and 0 <= self.sensing_delay_steps <= 50):
             raise ControlConfigError(
                 f"control.sensing_delay_steps = {self.sensing_delay_steps!r}: expected a whole number of physics steps, 0..50")
@@ -130,6 +127,12 @@ class ControlConfig:
             v = float(getattr(self, name))
             if not (v >= 0 and v < float("inf")):
                 raise ControlConfigError(f"control.{name} = {v!r}: gains and residual scale must be >= 0")
+
+    @property
+    def adapts_feedforward(self) -> bool:
+        """Whether the feedforward adapts online: a gain > 0 on a learnt feedforward (without one,
+        ``feedforward_iterations`` = 0, the gain has nothing to adapt and is ignored)."""
+        return self.feedforward_adapt_per_cycle > 0 and self.feedforward_iterations > 0
 
     def torque_limits(self) -> tuple[float, float, float]:
         return (self.hip_torque_limit_nm, self.knee_torque_limit_nm, self.ankle_torque_limit_nm)

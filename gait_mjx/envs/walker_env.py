@@ -277,7 +277,7 @@ class WalkerEnv(Env):
     @property
     def uses_feedforward_adaptation(self) -> bool:
         """Whether the feedforward adapts online (``control.feedforward_adapt_per_cycle`` > 0; state.info["ff_adapt"])."""
-        return self.uses_feedforward and self.config.control.feedforward_adapt_per_cycle > 0
+        return self.uses_feedforward and self.config.control.adapts_feedforward
 
     @property
     def feedforward_coeffs(self) -> dict[str, np.ndarray]:

@@ -106,7 +106,7 @@ class LawSpec:
         if ctl.gravity_compensation:
             raise ExportError(f"{where}: env.control.gravity_compensation = true cannot be exported (it needs the model's "
                               "subtree centres of mass, no sensor gives them); expected false")
-        if ctl.feedforward_adapt_per_cycle > 0:
+        if ctl.adapts_feedforward:
             raise ExportError(f"{where}: env.control.feedforward_adapt_per_cycle = {ctl.feedforward_adapt_per_cycle!r} cannot "
                               "be exported (the exported law holds the feedforward fixed); pass --hold-feedforward to export "
                               "the law with the ILC's feedforward held (its checks then run the env without adaptation), or expected 0")

@@ -164,7 +164,7 @@ def prepare(policy, subject: str | None = None, log: Callable[[str], None] = pri
         raise ExportError(f"--subject {subject!r} is not in the run's reference ({pathlib.Path(str(where)) / 'reference.json'} "
                           f"holds {ids})")
     cfg = eval_env_config(policy.env_config)
-    if hold_feedforward and cfg.control.feedforward_adapt_per_cycle > 0:
+    if hold_feedforward and cfg.control.adapts_feedforward:
         log(f"export: --hold-feedforward: the run adapts its feedforward online ({cfg.control.feedforward_adapt_per_cycle:g} per "
             "stride); the graph and its checks hold the ILC's feedforward fixed")
         cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, feedforward_adapt_per_cycle=0.0))
@@ -373,7 +373,7 @@ def export_run(run_dir, out, subject: str | None = None, check_seconds: float = 
         "format": FORMAT,
         "run_dir": str(getattr(policy, "run_dir", "")), "epoch": int(getattr(policy, "epoch", -1)),
         "subject": subject, "reference": "baked" if subject is not None else "inputs",
-        "feedforward_held": bool(hold_feedforward and policy.env_config.control.feedforward_adapt_per_cycle > 0),
+        "feedforward_held": bool(hold_feedforward and policy.env_config.control.adapts_feedforward),
         "subjects": {k.subject_id: {"stride_time_s": k.stride_time_s, "speed_mps": k.speed_mps, "leg_length_m": k.leg_length_m,
                                     **({} if subject is not None else {n: v.tolist() for n, v in k.arrays().items()})}
                      for k in p.consts},

@@ -9,7 +9,7 @@ import pytest
 
 from gait_mjx.config import apply_overrides
 from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, aligned_phases, aligned_signal, phase_basis
-from gait_mjx.control.pd import ControlConfigError, pd_torque
+from gait_mjx.control.pd import pd_torque
 from gait_mjx.data.fourier import fit_fourier
 from gait_mjx.training.config import rehab_env_config
 
@@ -123,10 +123,17 @@ def test_bad_adaptation_settings_name_the_key(override):
         apply_overrides(rehab_env_config(), [override]).validate()
 
 
-def test_adapting_without_a_learnt_feedforward_says_what_to_set():
-    with pytest.raises(ControlConfigError, match="feedforward_iterations > 0"):
-        apply_overrides(rehab_env_config(), ["control.feedforward_iterations=0",
-                                             "control.feedforward_adapt_per_cycle=0.2"]).validate()
+def test_without_a_learnt_feedforward_the_adaptation_gain_is_ignored():
+    """The named configs adapt; turning the ILC off (one key) turns the adaptation off with it."""
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.walker_env import WalkerEnv
+
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=0"])
+    cfg.validate()
+    assert cfg.control.feedforward_adapt_per_cycle > 0 and not cfg.control.adapts_feedforward
+    env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]))
+    assert not env.uses_feedforward_adaptation
+    assert "ff_adapt" not in jax.jit(env.reset)(jax.random.PRNGKey(0)).info
 
 
 def test_the_env_and_its_c_twin_adapt_alike_and_a_reset_starts_from_the_ilcs_feedforward():
