@@ -47,6 +47,10 @@ class FeedforwardResult:
     best_iteration: int
     candidates: np.ndarray | None = None  # [iterations + 1, n_act, 2H+1] N*m: every iteration's feedforward
     check_rmse_rad: list[tuple[float, float]] | None = None  # the same on the MJX walker (check_on_mjx), if run
+    # with the online adaptation on: plain PD with the adaptation off on the MJX walker (hip, knee), and whether
+    # the kept feedforward adapts (False: no candidate adapting beat it, and the subject keeps plain PD, held)
+    check_held_pd_rmse_rad: tuple[float, float] | None = None
+    adapt: bool = True
 
 
 def rollout_pd_ff(env, combination: int, start_state, ff: np.ndarray | None, steps: int, skip: int,
@@ -167,11 +171,13 @@ def _check_program(env, axes, n: int, steps: int, skip: int):
     return jax.jit(run)
 
 
-def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float):
+def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float, adapt=None):
     import jax.numpy as jnp
 
-    sys_v, axes = env.slot_sys(combinations)
+    sys_v, axes = env.slot_sys(combinations)  # every leaf batched (the adaptation's gain included)
     sys_v = sys_v.replace(ff_coeffs=jnp.asarray(coeffs, jnp.float32))
+    if adapt is not None:  # [N] 0 / 1: the slots whose feedforward is held (0) though the env adapts
+        sys_v = sys_v.replace(ff_adapt_per_cycle=sys_v.ff_adapt_per_cycle * jnp.asarray(adapt, jnp.float32))
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
     return _check_program(env, axes, len(combinations), steps, skip), sys_v, steps, skip
@@ -194,18 +200,19 @@ def compile_lowered(name: str, lowered, key=None):
 
 
 def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float,
-                 compiler=compile_lowered) -> np.ndarray:
+                 compiler=compile_lowered, adapt=None) -> np.ndarray:
     """PD + feedforward with a zero residual on the MJX walker, one batched rollout over slots.
 
     ``env``: a WalkerEnv with the feedforward on; slot i runs combination ``combinations[i]`` with the
     feedforward ``coeffs[i]`` ([N, n_act, 2H+1] N*m) from the unbatched env state ``starts[i]`` for
     ``seconds``. Returns [N, 2]: the (hip, knee) RMSE (rad) after ``transient_s``, inf for a slot that fell
     or went non-finite (as ``rollout_pd_ff`` scores the C twin). ``compiler("check", lowered)`` compiles
-    the rollout (see ``compile_lowered``)."""
+    the rollout (see ``compile_lowered``). ``adapt`` [N] (0 / 1): with the env's online adaptation on, the slots
+    that hold their feedforward (0) instead (the same program: the gain is walker data)."""
     import jax
     import jax.numpy as jnp
 
-    program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s)
+    program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s, adapt)
     state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
     key = check_key(env, combinations, seconds, transient_s, sys_v, state0)
     fell, sq = jax.device_get(compiler("check", lambda: program.lower(sys_v, state0), key)(sys_v, state0))
@@ -266,15 +273,32 @@ def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=c
     """``learnt``: ``(combination, start_state, FeedforwardResult)`` per walker. Every candidate of every result
     runs in one ``check_on_mjx`` rollout on its walker from its start; each result comes back keeping the
     candidate ``pick_candidate`` chooses (the lowest hip + knee RMSE there, near-equals ranked by the C twin),
-    with ``check_rmse_rad`` filled in."""
-    slots = [(w, k) for w, (_, _, res) in enumerate(learnt) for k in range(len(res.candidates))]
-    err = check_on_mjx(env, [learnt[w][0] for w, _ in slots], [learnt[w][1] for w, _ in slots],
-                       np.stack([learnt[w][2].candidates[k] for w, k in slots]), seconds, transient_s, compiler)
+    with ``check_rmse_rad`` filled in. With the env's online adaptation on, every candidate adapts from where it
+    starts, and one more slot per walker runs plain PD with the adaptation off: where it beats every adapting
+    candidate (the adaptation walking a subject into another gait), the walker keeps plain PD, held
+    (``adapt`` False): the check never leaves a subject worse than plain PD."""
+    adapting = env.uses_feedforward_adaptation
+    slots = [(w, k, True) for w, (_, _, res) in enumerate(learnt) for k in range(len(res.candidates))]
+    if adapting:
+        slots += [(w, 0, False) for w in range(len(learnt))]
+    err = check_on_mjx(env, [learnt[w][0] for w, _, _ in slots], [learnt[w][1] for w, _, _ in slots],
+                       np.stack([learnt[w][2].candidates[k] for w, k, _ in slots]), seconds, transient_s, compiler,
+                       np.asarray([a for _, _, a in slots], np.float32) if adapting else None)
     out = []
     for w, (_, _, res) in enumerate(learnt):
-        mine = [tuple(float(x) for x in err[j]) for j, (sw, _) in enumerate(slots) if sw == w]
-        k = pick_candidate(mine, res.rmse_rad, tie_fraction)
-        out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine))
+        mine = [tuple(float(x) for x in err[j]) for j, (sw, _, a) in enumerate(slots) if sw == w and a]
+        if not adapting:
+            k = pick_candidate(mine, res.rmse_rad, tie_fraction)
+            out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine))
+            continue
+        held = next(tuple(float(x) for x in err[j]) for j, (sw, _, a) in enumerate(slots) if sw == w and not a)
+        k = pick_candidate(mine + [held], list(res.rmse_rad) + [res.rmse_rad[0]], tie_fraction)
+        if k == len(mine):  # plain PD, held, is the best there
+            out.append(dataclasses.replace(res, coeffs=res.candidates[0], best_iteration=0, check_rmse_rad=mine,
+                                           check_held_pd_rmse_rad=held, adapt=False))
+        else:
+            out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine,
+                                           check_held_pd_rmse_rad=held))
     return out
 
 

@@ -53,8 +53,8 @@ class CWalker:
         self._ff = np.asarray(self._sys.ff_coeffs, np.float64) if env.uses_feedforward else None
         self.phase = 0.0
         # the online adaptation's step per physics step (0: the feedforward held fixed; gait_mjx.control.adaptation)
-        self._adapt_step = (adapt_step_size(env.config.control.feedforward_adapt_per_cycle, env.physics_dt, self.stride_time_s)
-                            if env.uses_feedforward_adaptation else 0.0)
+        self._adapt_step = (adapt_step_size(float(self._sys.ff_adapt_per_cycle), env.physics_dt, self.stride_time_s)
+                            if env.uses_feedforward_adaptation else 0.0)  # the walker's own gain (0: held)
         # the sensors' pipeline (control.sensing_delay_steps): the actuated joints' (angles, rates) of the k
         # physics steps before this one, oldest first; the PD reads the oldest
         self._past: collections.deque = collections.deque(maxlen=max(env.sensing_delay_steps, 1))

@@ -183,9 +183,12 @@ class WalkerEnv(Env):
     """Planar walker tracking a subject's reference gait (see the module docstring for the tables)."""
 
     def __init__(self, config: WalkerEnvConfig, subjects: Sequence[SubjectReference], mass_scales: Sequence[float] = (1.0,),
-                 feedforward: Mapping[str, np.ndarray] | None = None, compiler: Callable | None = None):
+                 feedforward: Mapping[str, np.ndarray] | None = None, compiler: Callable | None = None,
+                 feedforward_adapt: Mapping[str, bool] | None = None):
         """``feedforward``: {subject_id: coeffs [n_act, 2H+1] N*m} already learnt for this config (another env's
         ``feedforward_coeffs``, e.g. the training env's for the quality probe); subjects not in it are learnt.
+        ``feedforward_adapt``: {subject_id: whether its feedforward adapts online} of those (another env's
+        ``feedforward_adapting``; a subject not in it adapts as the config says).
         ``compiler(name, lower, key)``: compiles the MJX check of the ILC's iterations (default: here and now,
         ``feedforward.compile_lowered``; ``gait_mjx.training.precompile`` hands over one compiled meanwhile)."""
         config.validate()
@@ -254,7 +257,7 @@ class WalkerEnv(Env):
         self.feedforward_results: dict = {}
         self.feedforward_timing_s: dict[str, float] = {}  # wall time of the start states ("start_s"), the ILC ("ilc_s") and the MJX check ("check_s")
         if self.uses_feedforward:
-            self._learn_feedforward(dict(feedforward or {}), compiler)
+            self._learn_feedforward(dict(feedforward or {}), compiler, dict(feedforward_adapt or {}))
 
     # ------------------------------------------------------------------ feedforward (gait_mjx.envs.feedforward)
     @property
@@ -287,6 +290,16 @@ class WalkerEnv(Env):
             out.setdefault(self.subjects[i].subject_id, np.asarray(self._sys_list[c].ff_coeffs))
         return out
 
+    @property
+    def feedforward_adapting(self) -> dict[str, bool]:
+        """{subject_id: whether its feedforward adapts online} (False everywhere without the adaptation; False
+        for a subject whose MJX check kept plain PD held, ``FeedforwardResult.adapt``)."""
+        out = {}
+        for c, (i, _) in enumerate(self.combinations):
+            out.setdefault(self.subjects[i].subject_id,
+                           bool(self.uses_feedforward_adaptation and float(self._sys_list[c].ff_adapt_per_cycle) > 0))
+        return out
+
     def nominal_combination(self, subject_index: int) -> int:
         """The combination of subject ``subject_index`` whose mass scale is nearest 1 (where its ILC runs)."""
         combos = [c for c, (si, _) in enumerate(self.combinations) if si == subject_index]
@@ -312,13 +325,20 @@ class WalkerEnv(Env):
 
     def feedforward_check_combinations(self, subject_indices: Sequence[int]) -> list[int]:
         """The combination of every slot of the MJX check (``feedforward.keep_best_on_mjx``) of these subjects:
-        each subject's nominal walker once per ILC iteration (0 = plain PD included)."""
+        each subject's nominal walker once per ILC iteration (0 = plain PD included), then, with the online
+        adaptation on, once more per subject (plain PD held)."""
         n = self.config.control.feedforward_iterations + 1
-        return [self.nominal_combination(i) for i in subject_indices for _ in range(n)]
+        combos = [self.nominal_combination(i) for i in subject_indices for _ in range(n)]
+        if self.uses_feedforward_adaptation:
+            combos += [self.nominal_combination(i) for i in subject_indices]
+        return combos
 
-    def _learn_feedforward(self, known: dict[str, np.ndarray], compiler: Callable | None = None) -> None:
+    def _learn_feedforward(self, known: dict[str, np.ndarray], compiler: Callable | None = None,
+                           known_adapt: dict[str, bool] | None = None) -> None:
         """Every subject's feedforward into its walkers: ``feedforward.learn_subjects`` (ILC on the nominal walker,
-        the MJX check) for the subjects not in ``known``; those in it take its coefficients (checked for shape)."""
+        the MJX check) for the subjects not in ``known``; those in it take its coefficients (checked for shape)
+        and, from ``known_adapt``, whether they adapt. A subject whose check kept plain PD held
+        (``FeedforwardResult.adapt`` False) gets the adaptation's gain 0 on its walkers."""
         shape = (self._n_act, 2 * self.config.control.feedforward_harmonics + 1)
         for sid, ff in known.items():
             if np.shape(ff) != shape or not np.all(np.isfinite(ff)):
@@ -334,10 +354,15 @@ class WalkerEnv(Env):
             for i, res in results.items():
                 self.feedforward_results[self.subjects[i].subject_id] = res
                 learnt[i] = res.coeffs
+        adapts = {i: (known_adapt or {}).get(s.subject_id, True) for i, s in enumerate(self.subjects)}
+        adapts.update({i: bool(self.feedforward_results[self.subjects[i].subject_id].adapt) for i in todo})
         for i, ff in learnt.items():
             ff = jnp.asarray(ff, jnp.float32)
             for c in [c for c, (si, _) in enumerate(self.combinations) if si == i]:
-                self._sys_list[c] = self._sys_list[c].replace(ff_coeffs=ff)
+                sys = self._sys_list[c].replace(ff_coeffs=ff)
+                if not adapts[i]:
+                    sys = sys.replace(ff_adapt_per_cycle=jnp.zeros_like(sys.ff_adapt_per_cycle))
+                self._sys_list[c] = sys
         self.sys = self._sys_list[0]
 
     def reset_with_sys(self, sys: WalkerSys, rng: jax.Array) -> State:

@@ -25,6 +25,7 @@ from gait_mjx.evaluation.plan import (  # noqa: F401  (EvaluationError, SimplePo
     SimplePolicy,
     default_mass_scales,
     eval_plan,
+    feedforward_adapt_of,
     feedforward_of,
     perturbed_plan,
     plan_env_config,
@@ -169,7 +170,8 @@ def evaluate(
     results["rig"] = rig_summary(env_cfg)
     pplan = perturbed_plan(plan)
     if pplan is not None:
-        results["robustness_perturbed"] = run_perturbed_starts(policy, pplan, feedforward_of(rollouts), log)
+        results["robustness_perturbed"] = run_perturbed_starts(policy, pplan, feedforward_of(rollouts), log,
+                                                               feedforward_adapt_of(rollouts))
     elif plan.perturbed_starts:
         log(f"eval: no perturbed starts ({'no subject runs at every mass scale' if len(scales) > 1 else 'only the nominal mass scale'})")
     by_id = {s.subject_id: s for s in subjects}
@@ -189,16 +191,19 @@ def evaluate(
     return results
 
 
-def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None, log: Callable[[str], None] = print) -> dict[str, Any]:
+def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None, log: Callable[[str], None] = print,
+                         feedforward_adapt: dict | None = None) -> dict[str, Any]:
     """Roll out ``plan`` (a ``perturbed_plan``: seeds x the env config's own reset) and summarise it with
-    ``results.perturbed_robustness``; ``feedforward``: the main rollouts' (the same, not learnt again). Adds the
+    ``results.perturbed_robustness``; ``feedforward`` / ``feedforward_adapt``: the main rollouts' (the same, not
+    learnt again). Adds the
     reset the starts came from, the rollouts' length and the time it all took."""
     from gait_mjx.evaluation.metrics import walker_metrics
 
     t0 = time.time()
     by_id = {s.subject_id: s for s in plan.subjects}
     per_start: dict[tuple[str, float, str], dict[int, dict]] = {}
-    rollouts = run_plan(policy, plan, log, prefix="eval, perturbed starts", feedforward=feedforward)
+    rollouts = run_plan(policy, plan, log, prefix="eval, perturbed starts", feedforward=feedforward,
+                        feedforward_adapt=feedforward_adapt)
     for r in rollouts:
         for i, slot in enumerate(r.slots):
             subj = by_id[slot["subject_id"]]

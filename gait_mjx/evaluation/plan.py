@@ -194,17 +194,18 @@ def check_compatible(env, policy) -> None:
 
 
 def run_plan(policy, plan: EvalPlan, log: Callable[[str], None] = print, prefix: str = "eval",
-             feedforward: dict | None = None) -> list[Rollout]:
+             feedforward: dict | None = None, feedforward_adapt: dict | None = None) -> list[Rollout]:
     """The plan's rollouts of ``policy``: one ``Rollout`` (slots with subject, mass scale, controller, gain set
     and seed) per harmonic count of the subjects. ``feedforward``: {subject_id: coefficients} already learnt
-    for this env config (``feedforward_of`` earlier rollouts; the env learns the others)."""
+    for this env config (``feedforward_of`` earlier rollouts; the env learns the others); ``feedforward_adapt``:
+    {subject_id: whether it adapts online} of those (``feedforward_adapt_of``)."""
     from gait_mjx.envs.walker_env import WalkerEnv
 
     env_cfg = plan_env_config(policy.env_config, plan.reset)
     act_factory = None if policy.act is None else policy_act_factory(policy)
     out = []
     for group in groups_by_harmonics(plan.subjects):
-        env = WalkerEnv(env_cfg, group, plan.mass_scales, feedforward=feedforward)
+        env = WalkerEnv(env_cfg, group, plan.mass_scales, feedforward=feedforward, feedforward_adapt=feedforward_adapt)
         check_compatible(env, policy)
         combos = [c for c, (si, k) in enumerate(env.combinations) if k == NOMINAL or group[si].subject_id not in plan.nominal_only]
         steps = int(plan.n_steps) if plan.n_steps else rollout_steps([s.stride_time_s for s in group], env.dt, plan.cycles)
@@ -232,3 +233,12 @@ def feedforward_of(rollouts: Sequence[Rollout]) -> dict | None:
         if getattr(r.env, "uses_feedforward", False):
             ff.update(r.env.feedforward_coeffs)
     return ff or None
+
+
+def feedforward_adapt_of(rollouts: Sequence[Rollout]) -> dict | None:
+    """{subject_id: whether its feedforward adapts online} of the envs of ``rollouts`` (beside ``feedforward_of``)."""
+    out: dict = {}
+    for r in rollouts:
+        if getattr(r.env, "uses_feedforward", False):
+            out.update(r.env.feedforward_adapting)
+    return out or None

@@ -275,7 +275,8 @@ def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycle
     from gait_mjx.evaluation.rollouts import eval_env_config
 
     # the feedforward depends on the config, not on the reset: the training env's is reused, not re-learnt
-    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), (1.0,), feedforward=trainer.env.feedforward_coeffs)
+    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), (1.0,), feedforward=trainer.env.feedforward_coeffs,
+                    feedforward_adapt=trainer.env.feedforward_adapting)
     T = trainer.num_trainings
     per_subject = bool(cfg.run.per_subject) and len(subjects) > 1
     subs = [[t] for t in range(T)] if per_subject else [list(range(len(subjects)))] * T
