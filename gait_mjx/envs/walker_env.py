@@ -91,7 +91,7 @@ feedforward also adapts while walking, by feedback-error learning at every physi
 (``gait_mjx.control.adaptation``) on the signal ``control.feedforward_signal`` names ("applied": the loop's PD
 torque; "undelayed": the PD on the delay-aligned error, learnt ``feedforward_lead_s`` earlier), from the ILC's
 at every reset, at the walker's own gain ``WalkerSys.ff_adapt_per_cycle`` (0 on the plain-PD slots of a batched
-rollout).
+rollout, and for a subject whose MJX check kept plain PD held: ``feedforward_adapting``).
 """
 
 from __future__ import annotations

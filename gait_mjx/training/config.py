@@ -133,7 +133,9 @@ def rehab_env_config() -> WalkerEnvConfig:
       torque. On the delayed PD torque the adaptation diverged (gain 0.5: 2014001 / 2014004 at 0.28 / 0.11 rad).
       ``gait-mjx sweep --mass-scales 0.95 1 1.05`` on the five subjects, worst change against x1, PD + ff hip /
       knee: +54 % / +106 % held fixed, +45 / +39 % at 0.1, +32 / +9 % at 0.25, +47 / +11 % at 0.5, +66 / +72 %
-      adapting harmonics 1-4 only (docs/envs.md "Adapting the feedforward while walking").
+      adapting harmonics 1-4 only (docs/envs.md "Adapting the feedforward while walking"). A subject whose
+      adapting candidates all track worse than plain PD held on the MJX check keeps plain PD without adaptation
+      (held-out 2015043: its ILC and the adaptation walk it into another gait).
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
       is largest near the errors left by that PD, 0.01-0.03 rad), an action-rate penalty ``p_smooth``
       (20 per s) for a smooth residual, and a residual-size penalty ``p_residual`` (5 per s): without it the
