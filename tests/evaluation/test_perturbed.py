@@ -119,8 +119,8 @@ def _amp(ctrl, k, seed, reset):
 
 
 def _fake_run_plan(calls):
-    def run_plan(policy, plan, log=print, prefix="eval", feedforward=None):
-        calls.append((plan, feedforward))
+    def run_plan(policy, plan, log=print, prefix="eval", feedforward=None, feedforward_adapt=None):
+        calls.append((plan, feedforward, feedforward_adapt))
         slots, sigs = [], []
         for seed in plan.seeds:
             for ctrl in plan.controllers or ("policy", "pd"):
@@ -133,7 +133,8 @@ def _fake_run_plan(calls):
                         sigs.append(synthetic_walk(s, _amp(ctrl, k, seed, plan.reset), 0.0 if ctrl == "policy" else 0.02))
         env = types.SimpleNamespace(combination_sys=lambda c: types.SimpleNamespace(height_coeffs=None),
                                     mj_models=[None] * len(slots), uses_feedforward=True,
-                                    feedforward_coeffs={s.subject_id: np.full((4, 9), 1.5) for s in plan.subjects})
+                                    feedforward_coeffs={s.subject_id: np.full((4, 9), 1.5) for s in plan.subjects},
+                                    feedforward_adapting={s.subject_id: s.subject_id != "h" for s in plan.subjects})
         return [Rollout(dt=DT, slots=slots, signals={k: np.stack([x[k] for x in sigs]) for k in sigs[0]}, env=env)]
 
     return run_plan
@@ -177,9 +178,10 @@ def test_no_perturbed_starts_no_key_no_section(evaluated):
 def test_perturbed_starts_run_after_the_main_rollouts_with_their_feedforward(evaluated):
     res, calls, text, doc = evaluated[2]
     assert len(calls) == 2
-    p, ff = calls[1]
+    p, ff, adapt = calls[1]
     assert [s.subject_id for s in p.subjects] == ["a"] and p.seeds == (1, 2) and p.reset == "training"
     assert set(ff) == {"a", "h"} and np.all(ff["a"] == 1.5)  # the main rollouts' envs' feedforward, not learnt again
+    assert adapt == {"a": True, "h": False}  # and whether each adapts (a subject kept at plain PD, held, stays so)
     assert calls[0][0].reset == "deterministic" and calls[0][0].seeds == (0,)
     rp = doc["robustness_perturbed"]
     assert rp["starts"] == 2 and rp["seeds"] == [1, 2] and set(rp["subjects"]) == {"a"}

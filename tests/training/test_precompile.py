@@ -47,12 +47,15 @@ def test_the_placeholders_check_is_the_runs_check(setup):
     cfg, subjects, real, placeholder = setup
     c = cfg.env.control
     combos = real.feedforward_check_combinations(range(len(subjects)))
-    assert combos == [real.nominal_combination(0)] * 2 + [real.nominal_combination(1)] * 2  # 1 iteration + plain PD
+    n0, n1 = real.nominal_combination(0), real.nominal_combination(1)
+    assert real.uses_feedforward_adaptation  # the named configs adapt: one more slot per subject, plain PD held
+    assert combos == [n0] * 2 + [n1] * 2 + [n0, n1]  # 1 iteration + plain PD, then plain PD held
     assert real.combinations[real.nominal_combination(1)] == (1, 1.0)
     twin = real.feedforward_twin()
     reset = jax.jit(twin.reset_with_sys)  # how the env computes the starts it checks from
     starts = [reset(twin.combination_sys(k), jax.random.PRNGKey(0)) for k in combos]
-    coeffs = np.stack([real.feedforward_coeffs[s.subject_id] for s in subjects for _ in range(2)])
+    by_combo = {real.nominal_combination(i): real.feedforward_coeffs[s.subject_id] for i, s in enumerate(subjects)}
+    coeffs = np.stack([by_combo[k] for k in combos])
     theirs = ff.lower_check(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s, starts=starts, coeffs=coeffs)
     ptwin = placeholder.feedforward_twin()
     shape = jax.eval_shape(ptwin.reset_with_sys, ptwin.combination_sys(combos[0]), jax.random.PRNGKey(0))
