@@ -86,7 +86,7 @@ walker itself (``check_on_mjx``, one batched rollout; near-equals there ranked b
 twin alone. What each ILC iteration fits is ``control.feedforward_signal`` ("applied": the applied torque per
 control step; "undelayed", the named configs': the law's torque on the joints' present state per physics step,
 which under a sensing delay drives the true error, not the sensed one, to zero) with its labels moved
-``control.feedforward_lead_s`` earlier. With ``control.feedforward_adapt_per_cycle`` > 0 (off in the named configs: ``docs/envs.md``) the
+``control.feedforward_lead_s`` earlier. With ``control.feedforward_adapt_per_cycle`` > 0 (0.25 in the named configs: ``docs/envs.md``) the
 feedforward also adapts while walking, by feedback-error learning at every physics step
 (``gait_mjx.control.adaptation``) on the signal ``control.feedforward_signal`` names ("applied": the loop's PD
 torque; "undelayed": the PD on the delay-aligned error, learnt ``feedforward_lead_s`` earlier), from the ILC's
