@@ -287,18 +287,13 @@ def keep_best_on_mjx(env, learnt, seconds: float, transient_s: float, compiler=c
     out = []
     for w, (_, _, res) in enumerate(learnt):
         mine = [tuple(float(x) for x in err[j]) for j, (sw, _, a) in enumerate(slots) if sw == w and a]
-        if not adapting:
-            k = pick_candidate(mine, res.rmse_rad, tie_fraction)
-            out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine))
-            continue
-        held = next(tuple(float(x) for x in err[j]) for j, (sw, _, a) in enumerate(slots) if sw == w and not a)
-        k = pick_candidate(mine + [held], list(res.rmse_rad) + [res.rmse_rad[0]], tie_fraction)
-        if k == len(mine):  # plain PD, held, is the best there
-            out.append(dataclasses.replace(res, coeffs=res.candidates[0], best_iteration=0, check_rmse_rad=mine,
-                                           check_held_pd_rmse_rad=held, adapt=False))
-        else:
-            out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine,
-                                           check_held_pd_rmse_rad=held))
+        held = next((tuple(float(x) for x in err[j]) for j, (sw, _, a) in enumerate(slots) if sw == w and not a), None)
+        scores, twin = (mine, res.rmse_rad) if held is None else (mine + [held], list(res.rmse_rad) + [res.rmse_rad[0]])
+        k = pick_candidate(scores, twin, tie_fraction)
+        keep_held = held is not None and k == len(mine)  # plain PD, held, is the best there
+        k = 0 if keep_held else k
+        out.append(dataclasses.replace(res, coeffs=res.candidates[k], best_iteration=k, check_rmse_rad=mine,
+                                       check_held_pd_rmse_rad=held, adapt=not keep_held))
     return out
 
 

@@ -133,9 +133,10 @@ class CWalker:
         L, sensed = env.layout, self.sensed_by_pd()
         q, dq = fourier_eval_np(self._coeffs, measured)
         pd = pd_torque(sensed[0], sensed[1], q[L.act_ref], dq[L.act_ref] / self.stride_time_s, self._kp, self._kd)
-        ff = self._ff if self._ff is not None else np.zeros((pd.shape[0], 3))
-        ff_m = fourier_eval_np(ff, measured)[0]
-        ff_l = ff_m if env.config.control.feedforward_lead_shifts == "error" else fourier_eval_np(ff, learn)[0]
+        ff_m = ff_l = np.zeros_like(pd)
+        if self._ff is not None:
+            ff_m = fourier_eval_np(self._ff, measured)[0]
+            ff_l = ff_m if env.config.control.feedforward_lead_shifts == "error" else fourier_eval_np(self._ff, learn)[0]
         return aligned_signal(pd, ff_m, ff_l, self._lim, xp=np), float(learn)
 
     def _torque(self, phase: float, action: np.ndarray, sensed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
