@@ -48,6 +48,12 @@ class SupportConfig:
     # harness stiffness/damping about the trunk pitch (a torque -k*pitch - c*pitch_rate on the HAT); 0 = off
     pitch_stiffness_nm_per_rad: float = 0.0
     pitch_damping_nms_per_rad: float = 0.0
+    # damper of the support's vertical guide (a force -c * v_z on root_z, c = this x body mass); 0 = off. A constant
+    # unloading force leaves 1 - fraction of gravity to hold the walker down, so a push-off that a loaded walker
+    # absorbs lifts an 80 %-unloaded one off the belt; the damper takes that hop's energy (gait_mjx.envs.rig)
+    vertical_damping_ns_per_m_per_kg: float = 0.0
+
+    RANGES = {"vertical_damping_ns_per_m_per_kg": NON_NEGATIVE}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -497,8 +497,9 @@ class WalkerEnv(Env):
     # ------------------------------------------------------------------ the rig (gait_mjx.envs.rig)
     @property
     def uses_applied_joint_forces(self) -> bool:
-        """Whether the rig applies joint-space forces (pelvis carriage, foot lifters) at every physics step."""
-        return self.config.treadmill.enabled or self.config.lifter.stiffness_nm_per_rad_per_kg > 0
+        """Whether the rig applies joint-space forces (pelvis carriage, support damper, foot lifters) at every physics step."""
+        cfg = self.config
+        return cfg.treadmill.enabled or cfg.lifter.stiffness_nm_per_rad_per_kg > 0 or cfg.support.vertical_damping_ns_per_m_per_kg > 0
 
     def belt_speed_mps(self, sys: WalkerSys) -> jax.Array:
         """Treadmill belt speed (m/s) of a walker: belt_speed_scale x its subject's walking speed."""
@@ -514,18 +515,21 @@ class WalkerEnv(Env):
                                     tm.pelvis_stiffness_n_per_m_per_kg * mass, tm.pelvis_damping_ns_per_m_per_kg * mass)
 
     def applied_joint_forces(self, sys: WalkerSys, qpos, qvel, time_s, xp=jnp):
-        """``qfrc_applied`` [nv] of the rig: the carriage on root_x, the foot lifters on the ankles."""
+        """``qfrc_applied`` [nv] of the rig: the carriage on root_x, the support's damper on root_z, the foot
+        lifters on the ankles (the rig's settings scale with the subject's nominal mass, not a mass error's)."""
         lf = self.config.lifter
         mass = sys.body_mass_kg / sys.mass_scale
         f = xp.zeros(self.mj_models[0].nv, dtype=qpos.dtype)
         fx = self.carriage_force(sys, qpos, qvel, time_s)
+        fz = rig.support_damping_force_n(qvel[1], self.config.support.vertical_damping_ns_per_m_per_kg * mass)
         ankles = self.layout.ankle_qpos
         lift = rig.lifter_torque_nm(qpos[ankles], lf.stiffness_nm_per_rad_per_kg * mass, lf.rest_angle_rad, xp)
         if xp is np:
             f[0] = fx
+            f[1] = fz
             f[ankles] = lift
             return f
-        return f.at[0].set(fx).at[ankles].set(lift)
+        return f.at[0].set(fx).at[1].set(fz).at[ankles].set(lift)
 
     @property
     def uses_harness(self) -> bool:

@@ -37,6 +37,31 @@ def test_carriage_force_holds_the_pelvis_at_belt_speed():
     assert rig.harness_pitch_torque_nm(0.1, -1.0, 300.0, 30.0) == pytest.approx(0.0)
 
 
+def test_support_damper_opposes_vertical_motion():
+    assert rig.support_damping_force_n(0.3, 350.0) == pytest.approx(-105.0)  # rising: pushed down
+    assert rig.support_damping_force_n(-0.2, 350.0) == pytest.approx(70.0)  # falling: held up
+    assert rig.support_damping_force_n(0.0, 350.0) == 0.0  # at rest the constant unloading force alone
+
+
+def test_support_damper_is_what_both_engines_apply_on_root_z(rig_env):
+    """With the damper on, qfrc_applied[root_z] = -c * body mass * v_z, the same in MJX and in the C twin."""
+    c_per_kg = 5.0
+    env = WalkerEnv(apply_overrides(rig_env.config, [f"support.vertical_damping_ns_per_m_per_kg={c_per_kg}", "control.feedforward_iterations=0"]),
+                   rig_env.subjects)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(1))
+    d = s.pipeline_state.replace(qvel=s.pipeline_state.qvel.at[1].set(0.4))
+    mjx_f = np.asarray(env.apply_rig(env.sys, d).qfrc_applied)
+    mass = float(env.sys.body_mass_kg)
+    assert mjx_f[1] == pytest.approx(-c_per_kg * mass * 0.4, rel=1e-5)
+    np_f = env.applied_joint_forces(jax.tree_util.tree_map(np.asarray, env.sys), np.asarray(d.qpos, np.float64),
+                                    np.asarray(d.qvel, np.float64), float(d.time), xp=np)
+    np.testing.assert_allclose(mjx_f, np_f, rtol=1e-4, atol=1e-3)
+    w = CWalker(env)
+    w.set_state(s.replace(pipeline_state=d))
+    w.apply_rig()
+    assert w.data.qfrc_applied[1] == pytest.approx(-c_per_kg * mass * 0.4, rel=1e-5)
+
+
 @pytest.fixture(scope="module")
 def rig_env():
     cfg = rehab_env_config()
@@ -121,6 +146,8 @@ def test_mjx_rig_forces_equal_the_c_twin(rig_env):
     ("lifter.stiffness_nm_per_rad_per_kg=inf", "lifter.stiffness_nm_per_rad_per_kg"),
     ("lifter.rest_angle_rad=1.0", "lifter.rest_angle_rad"),
     ("treadmill.pelvis_stiffness_n_per_m_per_kg=0", "treadmill.pelvis_stiffness_n_per_m_per_kg"),
+    ("support.vertical_damping_ns_per_m_per_kg=-1", "support.vertical_damping_ns_per_m_per_kg"),
+    ("support.vertical_damping_ns_per_m_per_kg=nan", "support.vertical_damping_ns_per_m_per_kg"),
 ])
 def test_bad_rig_settings_name_the_key(override, key):
     cfg = apply_overrides(default_env_config(), ["treadmill.enabled=true", "reward.r_speed=0", override])
