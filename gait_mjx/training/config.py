@@ -92,6 +92,13 @@ def rehab_env_config() -> WalkerEnvConfig:
       about 1 s for every subject (experiments/results/pd_baseline_cpu.json), and neither PD nor a residual
       learnt on 2 CPU cores in 15 minutes walks 10 s; with them PD stays up (95 % of 10 s episodes) but
       tracks with 0.08..0.19 rad RMSE, which is what the residual is to improve.
+    * A damper in the support's vertical guide, 15 N*s/m per kg (``support.vertical_damping_ns_per_m_per_kg``).
+      The constant unloading leaves 0.2 g to hold the walker on the belt, and a push-off lifts it: without the
+      damper 2014001's plain PD is in the air 62 % of the time, its pelvis moving 11 cm for its subject's 3.3, and
+      its "cycles" are not strides. 15 is the smallest of 0 / 5 / 10 / 15 / 20 at which plain PD takes strides on
+      every default subject (20 hangs 2014004's pelvis and it flies again); it costs a damper force of at most
+      18 % of body weight rms and holds the pelvis's vertical excursion at 61-82 % of the subjects' measured one
+      (experiments/support_damping.py, docs/envs.md "The support's damper").
     * p_pd (tracking, Eq. 27) scaled 500 per s instead of the env's 50, so that tracking error is worth as
       much as survival: at 0.1 rad on each of the 4 joints it costs 0.2 per step, like r_survival. With 50
       the residual learnt to stay up and keep speed but cut tracking error by only 10 % (26-30 % with 500;
@@ -151,7 +158,7 @@ def rehab_env_config() -> WalkerEnvConfig:
     return dataclasses.replace(
         env,
         support=dataclasses.replace(env.support, fraction=0.8, pitch_stiffness_nm_per_rad=1000.0,
-                                    pitch_damping_nms_per_rad=100.0),
+                                    pitch_damping_nms_per_rad=100.0, vertical_damping_ns_per_m_per_kg=15.0),
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
         control=dataclasses.replace(env.control, kp_hip=4800.0, kd_hip=40.0, kp_knee=3200.0, kd_knee=20.0,
