@@ -75,8 +75,9 @@ every physics step. Both are off by default.
 
 The rest of the rig (``gait_mjx.envs.rig``, applied by ``apply_rig`` before every physics step; off by
 default, on in the named configs): the treadmill (``treadmill.enabled``: the pelvis carried fore-aft at the
-belt speed by a stiff spring-damper on root_x, free vertically; ``state.info["carriage_force"]``) and elastic
-foot lifters (``lifter.*``: a one-sided dorsiflexion torque on each ankle).
+belt speed by a stiff spring-damper on root_x, free vertically; ``state.info["carriage_force"]``), the support's
+vertical damper (``support.vertical_damping_ns_per_m_per_kg``: -c * v_z on root_z, so an unloaded walker's push-off
+does not throw it off the belt) and elastic foot lifters (``lifter.*``: a one-sided dorsiflexion torque on each ankle).
 
 Feedforward (``control.feedforward_iterations`` > 0): a torque of the gait phase per subject,
 ``WalkerSys.ff_coeffs`` (Fourier, N*m), learnt when the env is built by iterative learning control on the

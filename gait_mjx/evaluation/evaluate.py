@@ -109,10 +109,11 @@ def select_subjects(policy, reference: str | pathlib.Path | None, subject_ids: S
 
 
 def rig_summary(env_cfg) -> dict[str, Any]:
-    """The rehabilitation rig the rollouts ran in (body-weight support, harness, treadmill, foot lifters)."""
+    """The rehabilitation rig the rollouts ran in (body-weight support and its damper, harness, treadmill, foot lifters)."""
     sup, tm, lf = env_cfg.support, env_cfg.treadmill, env_cfg.lifter
     return {"body_weight_support_frac": sup.fraction, "trunk_harness_nm_per_rad": sup.pitch_stiffness_nm_per_rad,
             "trunk_harness_nms_per_rad": sup.pitch_damping_nms_per_rad,
+            "support_vertical_damping_ns_per_m_per_kg": sup.vertical_damping_ns_per_m_per_kg,
             "treadmill": bool(tm.enabled), "belt_speed_scale": tm.belt_speed_scale,
             "foot_lifter_nm_per_rad_per_kg": lf.stiffness_nm_per_rad_per_kg, "foot_lifter_rest_angle_rad": lf.rest_angle_rad}
 

@@ -112,3 +112,15 @@ def test_a_walker_going_the_wrong_way_gets_a_note():
     res = E.assemble(recs, [a], ["a"], (1.0,))
     assert any("a / policy: walks at -1.20 m/s" in n for n in res["notes"])
     assert not any("a / pd: walks" in n for n in res["notes"])
+
+
+def test_the_rig_sentence_states_the_support_damper(results, tmp_path):
+    """Every departure from the method is stated: the report names the support's damper where the rig has one."""
+    from gait_mjx.training.config import rehab_env_config
+
+    rig = E.rig_summary(rehab_env_config())
+    assert rig["support_vertical_damping_ns_per_m_per_kg"] > 0
+    md, _ = write_report({**results, "rig": rig}, tmp_path / "damped")
+    assert f"with a damper in its vertical guide, {rig['support_vertical_damping_ns_per_m_per_kg']:g} N·s/m per kg" in md.read_text()
+    md, _ = write_report({**results, "rig": {**rig, "support_vertical_damping_ns_per_m_per_kg": 0.0}}, tmp_path / "free")
+    assert "damper" not in md.read_text()
