@@ -89,7 +89,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         parts = [f"{100 * rig.get('body_weight_support_frac', 0):.0f} % body-weight support"]
         if rig.get("support_vertical_damping_ns_per_m_per_kg"):
             parts[0] += (f" with a damper in its vertical guide, {rig['support_vertical_damping_ns_per_m_per_kg']:g} N·s/m per kg "
-                         "(it takes the hops of an unloaded walker; its force up to ~18 % of body weight rms, docs/envs.md)")
+                         "(it takes the hops of an unloaded walker; its force in % of body weight: docs/envs.md, \"The support's damper\")")
         parts.append(f"trunk harness {rig.get('trunk_harness_nm_per_rad', 0):g} N·m/rad")
         if rig.get("treadmill"):
             parts.append(f"treadmill: pelvis held fore-aft over a belt at {rig.get('belt_speed_scale', 1):g} x the subject's "
