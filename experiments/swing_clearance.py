@@ -18,7 +18,7 @@ For every subject of the reference, on the walker the named training configs use
    it is swung forward while on the ground, which pushes the body backwards.
 
 Check: the total vertical ground impulse equals the unsupported weight times the time, (1 - support) m g T,
-up to the change of vertical momentum. Writes experiments/results/swing_clearance_cpu.json.
+up to the change of vertical momentum and the support damper's impulse (-c M dz). Writes experiments/results/swing_clearance_cpu.json.
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def pd_ground_impulses(env, combination: int, seconds: float, stance_fraction: f
     m, d = w.model, w.data
     feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("foot_r", "foot_l")]
     imp = {f"{ax}_{k}": 0.0 for ax in ("forward", "vertical") for k in ("stance", "swing")}
-    x0, vz0 = float(d.qpos[0]), float(d.qvel[1])
+    x0, z0, vz0 = float(d.qpos[0]), float(d.qpos[1]), float(d.qvel[1])
     steps = int(round(seconds / env.dt))
     f6 = np.zeros(6)
     zero = np.zeros(env.action_size)
@@ -103,7 +103,10 @@ def pd_ground_impulses(env, combination: int, seconds: float, stance_fraction: f
     support = env.config.support.fraction
     out = {k: round(v, 2) for k, v in imp.items()}
     out["speed_mps"] = (float(d.qpos[0]) - x0) / T
-    out["expected_vertical_n_s"] = (1.0 - support) * weight * T + float(np.sum(m.body_mass)) * (float(d.qvel[1]) - vz0)
+    # the support's damper (-c M v_z on root_z) takes the impulse -c M (z_end - z0); the ground gives it back
+    damper_n_s_per_m = env.config.support.vertical_damping_ns_per_m_per_kg * float(np.sum(m.body_mass))
+    out["expected_vertical_n_s"] = ((1.0 - support) * weight * T + float(np.sum(m.body_mass)) * (float(d.qvel[1]) - vz0)
+                                    + damper_n_s_per_m * (float(d.qpos[1]) - z0))
     return out
 
 
