@@ -18,7 +18,8 @@ For every subject of the reference, on the walker the named training configs use
    it is swung forward while on the ground, which pushes the body backwards.
 
 Check: the total vertical ground impulse equals the unsupported weight times the time, (1 - support) m g T,
-up to the change of vertical momentum and the support damper's impulse (-c M dz). Writes experiments/results/swing_clearance_cpu.json.
+up to the change of vertical momentum and the support damper's impulse (-c M dz).
+Writes experiments/results/swing_clearance_cpu.json.
 """
 
 from __future__ import annotations
