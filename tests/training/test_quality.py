@@ -174,11 +174,17 @@ def test_per_subject_probe_evaluates_each_training_on_its_own_subject(setup):
         for j in ("hip", "knee"):
             np.testing.assert_array_equal(q.record[f"quality_pd/{sid}/{j}_rmse_rad"], ref.record[f"quality_pd/{sid}/{j}_rmse_rad"])
             np.testing.assert_allclose(q.record[f"quality/{sid}/{j}_rmse_rad"], ref.record[f"quality/{sid}/{j}_rmse_rad"], rtol=1e-2)
-    # the two actors differ on both subjects by more than twice the comparison's 1 % (on some joint), so the
-    # comparison above checks the routing: with the trainings swapped it would fail
+    # the two actors differ on a subject by more than twice the comparison's 1 % (on some joint), so the comparison
+    # above checks the routing: with the trainings swapped that subject would get the other actor's number (a swap
+    # exchanges both subjects, so one that differs is enough; on the damped rig synB's gait barely notices the
+    # residual, 0.0567 against 0.0567 rad, while synA's leaves its stable cycles, nan). An actor that leaves no
+    # stable cycle reads nan, which differs from a number as much as any change does.
+    differs = {}
     for sid in ("synA", "synB"):
-        change = max(abs(a.record[f"quality/{sid}/{j}_rmse_rad"] / b.record[f"quality/{sid}/{j}_rmse_rad"] - 1) for j in ("hip", "knee"))
-        assert change > 0.02, (sid, change)
+        pairs = [(a.record[f"quality/{sid}/{j}_rmse_rad"], b.record[f"quality/{sid}/{j}_rmse_rad"]) for j in ("hip", "knee")]
+        differs[sid] = any(np.isnan(x) != np.isnan(y) or (np.isfinite(x) and np.isfinite(y) and abs(x / y - 1) > 0.02)
+                           for x, y in pairs)
+    assert any(differs.values()), differs
     # pooled: the headline is the mean over the trainings' subjects, no per-training lists
     np.testing.assert_allclose(q.record["quality/hip_rmse_rad"],
                                np.mean([q.record["quality/synA/hip_rmse_rad"], q.record["quality/synB/hip_rmse_rad"]]))
