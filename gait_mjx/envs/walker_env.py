@@ -180,6 +180,9 @@ def _unify_static(models: list[mjx.Model]) -> list[mjx.Model]:
     return models if out is None else out
 
 
+# WalkerSys leaves that the feedforward's learning and its MJX check fill in per subject (WalkerEnv.slot_sys batches them)
+LEARNT_SYS_LEAVES = ("ff_coeffs", "ff_adapt_per_cycle")
+
 class WalkerEnv(Env):
     """Planar walker tracking a subject's reference gait (see the module docstring for the tables)."""
 
@@ -472,7 +475,11 @@ class WalkerEnv(Env):
     def slot_sys(self, combinations: Sequence[int], share_equal: bool = False) -> tuple[WalkerSys, WalkerSys]:
         """The systems of ``combinations`` (one per slot, subject-major indices) stacked for ``jax.vmap``:
         ``(sys_v, in_axes)``. ``share_equal``: a leaf equal across all the env's combinations stays one
-        unbatched copy (in_axes None, as ``randomization_fn`` lays it out); else every leaf is batched."""
+        unbatched copy (in_axes None, as ``randomization_fn`` lays it out); else every leaf is batched. The leaves
+        the ILC and its check fill in (``LEARNT_SYS_LEAVES``) are always batched: whether the check leaves every
+        subject adapting must not change the program (the background compile's placeholder cannot know it)."""
+        learnt = [any(getattr(k, "name", None) in LEARNT_SYS_LEAVES for k in path)
+                  for path, _ in jax.tree_util.tree_flatten_with_path(self._sys_list[0])[0]]
         flat = [jax.tree_util.tree_flatten(s) for s in self._sys_list]
         treedef = flat[0][1]
         for _, td in flat[1:]:
@@ -481,9 +488,9 @@ class WalkerEnv(Env):
         leaves_per = list(zip(*[f[0] for f in flat]))  # per leaf: tuple over combinations
         idx = np.asarray(combinations, dtype=int)
         out_leaves, axes = [], []
-        for vals in leaves_per:
+        for vals, is_learnt in zip(leaves_per, learnt):
             arrs = [np.asarray(v) for v in vals]
-            if share_equal and all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
+            if share_equal and not is_learnt and all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
                 out_leaves.append(vals[0])
                 axes.append(None)
             else:
