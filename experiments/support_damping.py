@@ -37,7 +37,9 @@ def rollout(env, seconds: float, transient_s: float) -> dict:
     import jax
     import numpy as np
 
+    from gait_mjx.envs import rig
     from gait_mjx.envs.mujoco_c import CWalker
+    from gait_mjx.envs.walker_env import CONTACT_GAP_M
 
     w = CWalker(env)
     w.set_state(jax.jit(env.reset)(jax.random.PRNGKey(0)))
@@ -47,7 +49,7 @@ def rollout(env, seconds: float, transient_s: float) -> dict:
 
     def on_physics_step():
         h = w.data.site_xpos[L.contact_sites, 2] - radius
-        right, left = min(h[0], h[1]) < 0.005, min(h[2], h[3]) < 0.005
+        right, left = min(h[0], h[1]) < CONTACT_GAP_M, min(h[2], h[3]) < CONTACT_GAP_M
         z.append(float(w.data.qpos[1]))
         vz.append(float(w.data.qvel[1]))
         airborne.append(not (right or left))
@@ -69,7 +71,7 @@ def rollout(env, seconds: float, transient_s: float) -> dict:
     stride = float(env.subjects[0].stride_time_s)
     mass = float(env.sys.body_mass_kg)
     c = env.config.support.vertical_damping_ns_per_m_per_kg
-    force = c * mass * vz / (mass * 9.81) * 100.0
+    force = -rig.support_damping_force_n(vz, c * mass) / (mass * 9.81) * 100.0  # in % of body weight (sign dropped: rms and peak)
     return {
         "hip_ptp_cm": float(np.ptp(z) * 100.0),
         "flight_fraction": float(air.mean()),

@@ -180,6 +180,9 @@ def _unify_static(models: list[mjx.Model]) -> list[mjx.Model]:
     return models if out is None else out
 
 
+# a heel / toe sphere this close to the floor (m) is in contact (the eval's foot strikes, WalkerEnv._foot_contact)
+CONTACT_GAP_M = 0.005
+
 # WalkerSys leaves that the feedforward's learning and its MJX check fill in per subject (WalkerEnv.slot_sys batches them)
 LEARNT_SYS_LEAVES = ("ff_coeffs", "ff_adapt_per_cycle")
 
@@ -603,7 +606,7 @@ class WalkerEnv(Env):
 
     def _foot_contact(self, d: mjx.Data) -> jax.Array:
         z = d.site_xpos[self.layout.contact_sites, 2] - self._radius
-        c = (z < 0.005).astype(jnp.float32)
+        c = (z < CONTACT_GAP_M).astype(jnp.float32)
         return jnp.stack([jnp.maximum(c[0], c[1]), jnp.maximum(c[2], c[3])])
 
     def _obs(self, sys: WalkerSys, d: mjx.Data, phase: jax.Array, prev_action: jax.Array) -> jax.Array:
