@@ -143,6 +143,13 @@ def rehab_env_config() -> WalkerEnvConfig:
       adapting harmonics 1-4 only (docs/envs.md "Adapting the feedforward while walking"). A subject whose
       adapting candidates all track worse than plain PD held on the MJX check keeps plain PD without adaptation
       (held-out 2015043: its ILC and the adaptation walk it into another gait).
+    * Hip motors of +-120 N*m (``control.hip_torque_limit_nm``; the knee's 80): the motor sized to the gait. PD +
+      feedforward asks the hip for up to 102 N*m at swing initiation (2014004 and 2014001, phase 0.60-0.65: the
+      thigh's acceleration and the toe still on the belt), so at 80 the hip sat at its limit for 8 % of the steps
+      of the nominal gait and a 5 % heavier leg could not follow (worst +16 % hip RMSE on the C twin, +21 % in the
+      eval). 120 is the smallest of 80 / 100 / 120 at which no training subject's hip reaches its limit at link
+      masses 0.95-1.05 (100: 0.3 % of the steps); ``experiments/torque_headroom.py``, docs/envs.md "The hip
+      motor's size". The method reports hip torques within 0..50 N*m, at 12 x our tracking error.
     * Reward: besides Eq. 27, a bounded tracking bonus ``r_track`` (20 per s, sigma 0.025 rad: its slope
       is largest near the errors left by that PD, 0.01-0.03 rad), an action-rate penalty ``p_smooth``
       (20 per s) for a smooth residual, and a residual-size penalty ``p_residual`` (5 per s): without it the
@@ -165,7 +172,8 @@ def rehab_env_config() -> WalkerEnvConfig:
                                     sensing_delay_steps=1, feedforward_signal="undelayed", feedforward_lead_s=0.02,
                                     residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
-                                    feedforward_check_s=20.0, feedforward_adapt_per_cycle=0.25),
+                                    feedforward_check_s=20.0, feedforward_adapt_per_cycle=0.25,
+                                    hip_torque_limit_nm=120.0),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
                                    p_smooth=20.0, p_residual=5.0),
     )
