@@ -105,6 +105,13 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.append("")
         L.append("Control: " + ", ".join(f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
                                          for k, v in gains.items() if not isinstance(v, bool)))
+        hip_lim, knee_lim = gains.get("hip_torque_limit_nm"), gains.get("knee_torque_limit_nm")
+        if isinstance(hip_lim, (int, float)) and isinstance(knee_lim, (int, float)):
+            (h_lo, h_hi), (k_lo, k_hi) = METHOD["torque_range_nm"]["hip"], METHOD["torque_range_nm"]["knee"]
+            L.append("")
+            L.append(f"Motors: hip ±{hip_lim:g} N·m, knee ±{knee_lim:g} N·m. The method reports torques within hip "
+                     f"{h_lo:g} .. {h_hi:g} and knee {k_lo:g} .. {k_hi:g} N·m; torques beyond them (the torque-range "
+                     "rows) are a departure: docs/envs.md, \"The hip motor's size\".")
     L.append("")
     # ---- headline: method beside ours
     ov = results.get("overall", {})

@@ -124,3 +124,13 @@ def test_the_rig_sentence_states_the_support_damper(results, tmp_path):
     assert f"with a damper in its vertical guide, {rig['support_vertical_damping_ns_per_m_per_kg']:g} N·s/m per kg" in md.read_text()
     md, _ = write_report({**results, "rig": {**rig, "support_vertical_damping_ns_per_m_per_kg": 0.0}}, tmp_path / "free")
     assert "damper" not in md.read_text()
+
+
+def test_the_report_states_the_motors_beside_the_methods_torque_ranges(results, tmp_path):
+    """The motors' limits are a departure where the torques go beyond the method's ranges: the report states both."""
+    md, _ = write_report({**results, "control": {"kp_hip": 4800.0, "hip_torque_limit_nm": 120.0, "knee_torque_limit_nm": 80.0}},
+                         tmp_path / "motors")
+    text = md.read_text()
+    assert "Motors: hip ±120 N·m, knee ±80 N·m. The method reports torques within hip 0 .. 50 and knee -10 .. 60 N·m" in text
+    md, _ = write_report({**results, "control": {"kp_hip": 4800.0}}, tmp_path / "no_limits")
+    assert "Motors:" not in md.read_text()
