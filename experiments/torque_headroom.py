@@ -18,10 +18,12 @@ After ``--transient-s``:
   (mean), the share of steps at the limit, the tracking error (RMS), and the terms of the hip's equation of
   motion, ``M qacc = tau + passive + contact + applied - bias``: ``inertial`` (M qacc), ``contact`` (the
   ground's, ``qfrc_constraint``), ``bias`` (gravity and velocity terms), ``passive`` (joint damping),
-  ``applied`` (the rig's, 0 at the hip), and the share of steps with the right foot on the belt. Where ``inertial + bias - contact`` needs more than the limit the hip lags its reference.
+  ``applied`` (the rig's, 0 at the hip), and the share of steps with the right foot on the belt. Where
+  ``inertial + bias - contact - passive`` is more than the limit, the hip lags its reference.
 
 ``summary``: per limit, the worst change of hip / knee RMSE at a scale other than 1 against the subject's
-scale 1, the largest saturated share and the largest peak hip torque at scale 1. Writes experiments/results/torque_headroom_cpu.json.
+scale 1, the largest saturated share and the largest peak hip torque at scale 1.
+Writes experiments/results/torque_headroom_cpu.json.
 """
 
 from __future__ import annotations
@@ -36,6 +38,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 BINS = 20
+# what walk() records per physics step, in this order
+COLUMNS = ("phase", "tau_hip_r", "any_hip_at_limit", "hip_r_at_limit", "inertial", "contact", "bias", "right_foot_on_belt",
+           "tau_hip_r_again", "tau_hip_l", "passive", "applied")
+COL = {name: i for i, name in enumerate(COLUMNS)}
 
 
 def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
@@ -83,19 +89,23 @@ def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
     hip_cols = [i for i, n in enumerate(TRACKED) if n.startswith("hip")]
     knee_cols = [i for i, n in enumerate(TRACKED) if n.startswith("knee")]
     profile = []
+    col = lambda name, sel: r[sel, COL[name]]  # noqa: E731
+    hips_tau = r[:, [COL["tau_hip_r_again"], COL["tau_hip_l"]]]
     for b in range(BINS):
-        s = (r[:, 0] >= b / BINS) & (r[:, 0] < (b + 1) / BINS)
+        s = (r[:, COL["phase"]] >= b / BINS) & (r[:, COL["phase"]] < (b + 1) / BINS)
         se = (ep >= b / BINS) & (ep < (b + 1) / BINS)
-        profile.append({"phase": b / BINS, "torque_nm": float(r[s, 1].mean()), "saturated_fraction": float(r[s, 3].mean()),
+        profile.append({"phase": b / BINS, "torque_nm": float(col("tau_hip_r", s).mean()),
+                        "saturated_fraction": float(col("hip_r_at_limit", s).mean()),
                         "error_rms_rad": float(np.sqrt(np.mean(e[se, hip_cols[0]] ** 2))),
-                        "inertial_nm": float(r[s, 4].mean()), "contact_nm": float(r[s, 5].mean()),
-                        "bias_nm": float(r[s, 6].mean()), "passive_nm": float(r[s, 10].mean()),
-                        "applied_nm": float(r[s, 11].mean()), "foot_on_belt_fraction": float(r[s, 7].mean())})
+                        "inertial_nm": float(col("inertial", s).mean()), "contact_nm": float(col("contact", s).mean()),
+                        "bias_nm": float(col("bias", s).mean()), "passive_nm": float(col("passive", s).mean()),
+                        "applied_nm": float(col("applied", s).mean()),
+                        "foot_on_belt_fraction": float(col("right_foot_on_belt", s).mean())})
     return {"hip_rmse_rad": float(np.sqrt(np.mean(e[:, hip_cols] ** 2))),
-            "hip_torque_peak_nm": float(np.max(np.abs(r[:, 8:10]))),
-            "hip_torque_p99_nm": float(np.percentile(np.abs(r[:, 8:10]), 99.0)),
+            "hip_torque_peak_nm": float(np.max(np.abs(hips_tau))),
+            "hip_torque_p99_nm": float(np.percentile(np.abs(hips_tau), 99.0)),
             "knee_rmse_rad": float(np.sqrt(np.mean(e[:, knee_cols] ** 2))),
-            "hip_saturated_fraction": float(r[:, 2].mean()), "profile": profile}
+            "hip_saturated_fraction": float(r[:, COL["any_hip_at_limit"]].mean()), "profile": profile}
 
 
 def main(argv=None) -> int:
