@@ -66,7 +66,9 @@ def test_support_damper_is_what_both_engines_apply_on_root_z(rig_env):
 def rig_env():
     cfg = rehab_env_config()
     assert cfg.treadmill.enabled and cfg.lifter.stiffness_nm_per_rad_per_kg > 0  # the named configs' default
-    return WalkerEnv(apply_overrides(cfg, ["control.residual_scale_nm=0"]), load_references(default_reference_path(), ["2014015"]))
+    # plain PD: no residual and no feedforward (learning the ILC here would cost ~50 s and test nothing of the rig)
+    return WalkerEnv(apply_overrides(cfg, ["control.residual_scale_nm=0", "control.feedforward_iterations=0"]),
+                     load_references(default_reference_path(), ["2014015"]))
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,11 @@ def env():
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.training.config import rehab_env_config
 
-    return WalkerEnv(rehab_env_config(), load_references(default_reference_path(), ["2014019"]), (1.0,))
+    from gait_mjx.config import apply_overrides
+
+    # the momentum balance holds for any controller: plain PD, without learning the ILC (~50 s)
+    return WalkerEnv(apply_overrides(rehab_env_config(), ["control.feedforward_iterations=0"]),
+                     load_references(default_reference_path(), ["2014019"]), (1.0,))
 
 
 def test_vertical_ground_impulse_carries_the_unsupported_weight(env):
