@@ -54,3 +54,19 @@ def write_results(doc: dict, out: str | None, stem: str, device: str) -> pathlib
     path.write_text(json.dumps(doc, indent=2))
     print(f"-> {path}")
     return path
+
+
+def write_study(out: str, fmt: str, script: str, argv, args, summary: dict, rows: list) -> None:
+    """Write a study's record atomically to ``out`` (format, time, the command that made it, its settings, summary,
+    rows; indent 1), print the summary and where it went. ``argv``: the script's arguments (None: ``sys.argv[1:]``)."""
+    import datetime
+    import sys
+
+    from gait_mjx.io_atomic import json_safe, write_text
+
+    doc = {"format": fmt, "created": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+           "command": f"python experiments/{script} " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "settings": vars(args), "summary": summary, "rows": rows}
+    write_text(out, json.dumps(json_safe(doc), indent=1) + "\n")
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {out}")

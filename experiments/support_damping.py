@@ -24,8 +24,6 @@ Writes experiments/results/support_damping_cpu.json.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import pathlib
 import sys
 
@@ -96,11 +94,11 @@ def main(argv=None) -> int:
 
     import numpy as np
 
+    from experiments._common import write_study
     from gait_mjx.config import apply_overrides
     from gait_mjx.data.fourier import fourier_eval_np
     from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.envs.walker_env import WalkerEnv
-    from gait_mjx.io_atomic import json_safe, write_text
     from gait_mjx.training.config import rehab_env_config
 
     refs = load_references(default_reference_path(), args.subjects)
@@ -127,12 +125,7 @@ def main(argv=None) -> int:
             "strides_fraction_min": min(r["strides_fraction"] for r in sel),
             "damper_force_rms_pct_bw_max": max(r["damper_force_rms_pct_bw"] for r in sel),
         }
-    out = {"format": "gait_mjx.support_damping/1", "created": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-           "command": "python experiments/support_damping.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "settings": vars(args), "rows": rows, "summary": summary}
-    write_text(args.out, json.dumps(json_safe(out), indent=1) + "\n")
-    print(json.dumps(summary, indent=1))
-    print(f"wrote {args.out}")
+    write_study(args.out, "gait_mjx.support_damping/1", "support_damping.py", argv, args, summary, rows)
     return 0
 
 

@@ -29,8 +29,6 @@ Writes experiments/results/torque_headroom_cpu.json.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import pathlib
 import sys
 
@@ -38,9 +36,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 BINS = 20
-# what walk() records per physics step, in this order
-COLUMNS = ("phase", "tau_hip_r", "any_hip_at_limit", "hip_r_at_limit", "inertial", "contact", "bias", "right_foot_on_belt",
-           "tau_hip_r_again", "tau_hip_l", "passive", "applied")
+# what walk() records per physics step, in this order (the hips' torques: both legs, right first)
+COLUMNS = ("phase", "tau_hip_r", "tau_hip_l", "inertial", "contact", "bias", "passive", "applied", "right_foot_on_belt")
 COL = {name: i for i, name in enumerate(COLUMNS)}
 
 
@@ -57,8 +54,8 @@ def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
     w = CWalker(env, combination)
     w.set_state(jax.jit(env.reset_with_sys)(env.combination_sys(combination), jax.random.PRNGKey(0)))
     m, d, L = w.model, w.data, env.layout
-    hips = np.array([i for i, name in enumerate(L.actuated) if name.startswith("hip")])
-    hip_r = int(L.act_qpos[list(L.actuated).index("hip_r")])
+    hips = np.array([list(L.actuated).index(name) for name in ("hip_r", "hip_l")])
+    hip_r = int(L.act_qpos[hips[0]])  # the right hip's dof
     limit = np.asarray(env.combination_sys(combination).torque_limit_nm, np.float64)[hips]
     radius = env.config.model.contact_radius_m
     first_step = int(round(transient_s / env.dt))
@@ -73,10 +70,8 @@ def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
         mujoco.mj_forward(m, d)  # the equation of motion's terms at this state, consistent with qacc
         mujoco.mj_mulM(m, d, mqacc, d.qacc)
         h = d.site_xpos[L.contact_sites, 2] - radius
-        rec.append((w.phase, d.actuator_force[hips[0]], bool(np.any(np.abs(d.actuator_force[hips]) >= limit - 1e-6)),
-                    abs(d.actuator_force[hips[0]]) >= limit[0] - 1e-6, mqacc[hip_r], d.qfrc_constraint[hip_r],
-                    d.qfrc_bias[hip_r], min(h[0], h[1]) < CONTACT_GAP_M, *d.actuator_force[hips], d.qfrc_passive[hip_r],
-                    d.qfrc_applied[hip_r]))
+        rec.append((w.phase, *d.actuator_force[hips], mqacc[hip_r], d.qfrc_constraint[hip_r], d.qfrc_bias[hip_r],
+                    d.qfrc_passive[hip_r], d.qfrc_applied[hip_r], min(h[0], h[1]) < CONTACT_GAP_M))
 
     zero = np.zeros(env.action_size)
     for t in range(steps):
@@ -90,12 +85,13 @@ def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
     knee_cols = [i for i, n in enumerate(TRACKED) if n.startswith("knee")]
     profile = []
     col = lambda name, sel: r[sel, COL[name]]  # noqa: E731
-    hips_tau = r[:, [COL["tau_hip_r_again"], COL["tau_hip_l"]]]
+    hips_tau = r[:, [COL["tau_hip_r"], COL["tau_hip_l"]]]
+    at_limit = np.abs(hips_tau) >= limit - 1e-6  # [steps, (right, left)]
     for b in range(BINS):
         s = (r[:, COL["phase"]] >= b / BINS) & (r[:, COL["phase"]] < (b + 1) / BINS)
         se = (ep >= b / BINS) & (ep < (b + 1) / BINS)
         profile.append({"phase": b / BINS, "torque_nm": float(col("tau_hip_r", s).mean()),
-                        "saturated_fraction": float(col("hip_r_at_limit", s).mean()),
+                        "saturated_fraction": float(at_limit[s, 0].mean()),
                         "error_rms_rad": float(np.sqrt(np.mean(e[se, hip_cols[0]] ** 2))),
                         "inertial_nm": float(col("inertial", s).mean()), "contact_nm": float(col("contact", s).mean()),
                         "bias_nm": float(col("bias", s).mean()), "passive_nm": float(col("passive", s).mean()),
@@ -105,7 +101,7 @@ def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
             "hip_torque_peak_nm": float(np.max(np.abs(hips_tau))),
             "hip_torque_p99_nm": float(np.percentile(np.abs(hips_tau), 99.0)),
             "knee_rmse_rad": float(np.sqrt(np.mean(e[:, knee_cols] ** 2))),
-            "hip_saturated_fraction": float(r[:, COL["any_hip_at_limit"]].mean()), "profile": profile}
+            "hip_saturated_fraction": float(at_limit.any(axis=1).mean()), "profile": profile}
 
 
 def main(argv=None) -> int:
@@ -121,12 +117,11 @@ def main(argv=None) -> int:
     if 1.0 not in args.mass_scales:
         ap.error("--mass-scales: 1 must be among them (the changes are against it)")
 
-    from experiments._common import config_and_subjects
+    from experiments._common import config_and_subjects, write_study
     from gait_mjx.config import apply_overrides
     from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.evaluation.rollouts import eval_env_config
-    from gait_mjx.io_atomic import json_safe, write_text
 
     _, train_cfg, refs = config_and_subjects(None, [])
     if args.subjects:
@@ -163,12 +158,7 @@ def main(argv=None) -> int:
             "hip_torque_peak_nm_max_nominal": max(r["hip_torque_peak_nm"] for r in nominal),
             "hip_torque_p99_nm_max_nominal": max(r["hip_torque_p99_nm"] for r in nominal),
         }
-    out = {"format": "gait_mjx.torque_headroom/1", "created": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-           "command": "python experiments/torque_headroom.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "settings": vars(args), "summary": summary, "rows": rows}
-    write_text(args.out, json.dumps(json_safe(out), indent=1) + "\n")
-    print(json.dumps(summary, indent=1))
-    print(f"wrote {args.out}")
+    write_study(args.out, "gait_mjx.torque_headroom/1", "torque_headroom.py", argv, args, summary, rows)
     return 0
 
 

@@ -186,6 +186,7 @@ CONTACT_GAP_M = 0.005
 # WalkerSys leaves that the feedforward's learning and its MJX check fill in per subject (WalkerEnv.slot_sys batches them)
 LEARNT_SYS_LEAVES = ("ff_coeffs", "ff_adapt_per_cycle")
 
+
 class WalkerEnv(Env):
     """Planar walker tracking a subject's reference gait (see the module docstring for the tables)."""
 
