@@ -10,6 +10,8 @@ stride time (s) once for d/dt and by its square for d^2/dt^2 (phase advances at 
 
 from __future__ import annotations
 
+import functools
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -77,7 +79,18 @@ def fourier_eval_np(coeffs: np.ndarray, phase: float) -> tuple[np.ndarray, np.nd
     """NumPy twin of :func:`fourier_eval` for one phase: (f, df/dphase) (the MuJoCo C walker and the
     feedforward's learning loop use it; float64)."""
     h = (coeffs.shape[-1] - 1) // 2
-    w = 2.0 * np.pi * np.arange(1, h + 1)
-    c, s = np.cos(w * phase), np.sin(w * phase)
+    w = _harmonic_rates(h)
+    ang = w * phase
+    c, s = np.cos(ang), np.sin(ang)
     a, b = coeffs[..., 1 : h + 1], coeffs[..., h + 1 :]
-    return coeffs[..., 0] + np.sum(a * c + b * s, -1), np.sum(w * (-a * s + b * c), -1)
+    # np.add.reduce is what np.sum runs, without its Python wrapper: this is called twice per physics step of
+    # the C twin (the ILC's inner loop), where the wrapper was a third of the time
+    return coeffs[..., 0] + np.add.reduce(a * c + b * s, -1), np.add.reduce(w * (-a * s + b * c), -1)
+
+
+@functools.lru_cache(maxsize=None)
+def _harmonic_rates(h: int) -> np.ndarray:
+    """2 pi k for k = 1..h (read-only: shared by every call of ``fourier_eval_np``)."""
+    w = 2.0 * np.pi * np.arange(1, h + 1)
+    w.flags.writeable = False
+    return w

@@ -167,10 +167,11 @@ class CWalker:
         rate = 1.0 / self.stride_time_s
         adapting = bool(self._adapt_step) and self._ff is not None
         aligned = env.config.control.feedforward_signal == "undelayed"
+        at_physics_rate = env.config.control.pd_at_physics_rate
         tau, fb = self._torque(self.phase, action)
         for j in range(env.substeps):
             ph = (self.phase + j * env.physics_dt * rate) % 1.0
-            if env.config.control.pd_at_physics_rate:
+            if at_physics_rate and (j > 0 or ph != self.phase):  # sub-step 0 at the step's own phase: the law above
                 tau, fb = self._torque(ph, action)
             if adapting:  # what this physics step teaches the feedforward (as WalkerEnv.step)
                 signal, ph_learn = self.aligned_feedback(ph) if aligned else (fb, ph)

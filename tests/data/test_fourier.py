@@ -61,3 +61,22 @@ def test_derivative_weight_minimises_its_objective():
 def test_bad_derivative_weight(w):
     with pytest.raises(ValueError, match="derivative_weight"):
         fit_fourier(np.arange(50) / 50, np.zeros(50), 2, w)
+
+
+@pytest.mark.parametrize("h", [1, 3, 8])
+def test_numpy_eval_is_the_series_and_its_derivative(h):
+    """fourier_eval_np (the C twin's hot path, its harmonic rates cached per H) against the series written out."""
+    rng = np.random.default_rng(h)
+    coeffs = rng.normal(size=(2, 3, 2 * h + 1))  # batch dims before the coefficients
+    for phase in (0.0, 0.37, 0.999):
+        k = np.arange(1, h + 1)
+        ang = 2 * np.pi * k * phase
+        a, b = coeffs[..., 1 : h + 1], coeffs[..., h + 1 :]
+        f = coeffs[..., 0] + (a * np.cos(ang) + b * np.sin(ang)).sum(-1)
+        df = (2 * np.pi * k * (b * np.cos(ang) - a * np.sin(ang))).sum(-1)
+        got_f, got_df = fourier_eval_np(coeffs, phase)
+        assert got_f.shape == (2, 3) and got_df.shape == (2, 3)
+        np.testing.assert_allclose(got_f, f, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got_df, df, rtol=0, atol=1e-10)
+    # the other H's cached rates did not leak into this one's
+    assert fourier_eval_np(np.r_[0.0, np.ones(2 * h)], 0.25)[0] == pytest.approx(sum(np.cos(np.pi / 2 * k) + np.sin(np.pi / 2 * k) for k in range(1, h + 1)))
