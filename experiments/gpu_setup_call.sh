@@ -53,12 +53,13 @@ run() {  # name, cache dir, XLA_FLAGS, CUDA_MODULE_LOADING, extra args...
   pack
 }
 # The most telling runs first (a call may be cut short by the session's device time): cold and warm time to
-# quality as shipped, then cold with the two compile-side options (no autotuning, a 10 s MJX check), then the
-# compile profiles, then that setting warm.
+# quality as shipped, then cold with a 10 s MJX check, then with no autotuning too, then (PROFILE=1, the default)
+# the compile profiles, then that setting warm. Only the first run is cold for the OS's file cache as well.
 noat="--xla_gpu_autotune_level=0"
 setting_ok noautotune XLA_FLAGS="$noat" || noat=""
 run cold_default /tmp/cache_a "" ""
 run warm_default /tmp/cache_a "" ""
+run cold_check10 /tmp/cache_c "" "" --set env.control.feedforward_check_s=10
 run cold_noautotune_check10 /tmp/cache_b "$noat" "" --set env.control.feedforward_check_s=10
 [ "${PROFILE:-1}" = 1 ] && profile default 200
 [ "${PROFILE:-1}" = 1 ] && profile noautotune 150

@@ -210,16 +210,27 @@ def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, 
     the rollout (see ``compile_lowered``). ``adapt`` [N] (0 / 1): with the env's online adaptation on, the slots
     that hold their feedforward (0) instead (the same program: the gain is walker data)."""
     import jax
-    import jax.numpy as jnp
 
     program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s, adapt)
-    state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+    state0 = stack_states(starts)
     key = check_key(env, combinations, seconds, transient_s, sys_v, state0)
     fell, sq = jax.device_get(compiler("check", lambda: program.lower(sys_v, state0), key)(sys_v, state0))
     rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
     out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
     out[np.asarray(fell)] = np.inf
     return out
+
+
+def stack_states(states):
+    """Unbatched env states stacked into one batch on the default device, as the check's program takes them.
+
+    Stacked on the host and put on the device once: ``jnp.stack`` per leaf compiles a small program for every
+    leaf shape on its first use (~4 s for the check's ~100 leaves on a cold start); the values, dtypes and
+    placement are the same."""
+    import jax
+
+    host = jax.tree.map(lambda *x: np.stack(x), *jax.device_get(list(states)))
+    return jax.device_put(host, jax.devices()[0])
 
 
 def lower_check(env, combinations, start_shape, seconds: float, transient_s: float, starts=None, coeffs=None):
@@ -233,14 +244,13 @@ def lower_check(env, combinations, start_shape, seconds: float, transient_s: flo
 def lower_check_keyed(env, combinations, start_shape, seconds: float, transient_s: float, starts=None, coeffs=None):
     """``(lower_check(...), check_key(...))``: the lowered program and its ``gait_mjx.program_key``."""
     import jax
-    import jax.numpy as jnp
 
     n = len(combinations)
     if coeffs is None:
         coeffs = np.zeros((n, env.action_size, 2 * env.config.control.feedforward_harmonics + 1))
     program, sys_v, _, _ = _check_inputs(env, combinations, coeffs, seconds, transient_s)
     if starts is not None:
-        state0 = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+        state0 = stack_states(starts)
     else:
         # the real starts are a jitted reset's outputs, committed to the default device: a different signature otherwise
         placed = jax.sharding.SingleDeviceSharding(jax.devices()[0])
@@ -305,25 +315,31 @@ def learn_subjects(env, subject_indices, compiler=None) -> tuple[dict[int, Feedf
     cores (``gait_mjx.envs.feedforward_workers``; ``GAIT_MJX_ILC_WORKERS``); then, with
     ``control.feedforward_check_s`` > 0, every iteration on the MJX walker (``keep_best_on_mjx``, compiled by
     ``compiler``, default ``compile_lowered``). Returns ({subject index: FeedforwardResult}, wall times in s of
-    the start states ``start_s`` (the reset's compile, mostly), the ILC ``ilc_s`` and the check ``check_s``,
-    its compile included)."""
+    the start states ``start_s`` (the reset's compile, mostly; the workers start up meanwhile), the ILC beyond them
+    ``ilc_s`` and the check ``check_s``, its compile included)."""
     import time
 
-    from gait_mjx.envs.feedforward_workers import learn_feedforward_jobs
+    from gait_mjx.envs.feedforward_workers import learn_feedforward_started
 
     ctl = env.config.control
     todo = list(subject_indices)
     timing: dict[str, float] = {}
     twin = env.feedforward_twin()
-    t0 = time.monotonic()
     nominal = [env.nominal_combination(i) for i in todo]
-    starts = list(zip(nominal, env.feedforward_start_states(nominal, twin)))  # (nominal combination, its start state)
-    timing["start_s"] = time.monotonic() - t0
+
+    def start_states():  # called by the ILC once its worker processes are launched (they start up meanwhile)
+        t = time.monotonic()
+        out = env.feedforward_start_states(nominal, twin)
+        timing["start_s"] = time.monotonic() - t
+        return out
+
     t0 = time.monotonic()
-    results = learn_feedforward_jobs(
-        twin, starts, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
+    results, start_list = learn_feedforward_started(
+        twin, nominal, start_states, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
         seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s)
-    timing["ilc_s"] = time.monotonic() - t0
+    timing["ilc_s"] = time.monotonic() - t0 - timing["start_s"]  # the ILC beyond the start states
+    timing = {"start_s": timing["start_s"], "ilc_s": timing["ilc_s"]}
+    starts = list(zip(nominal, start_list))  # (nominal combination, its start state)
     if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
         t0 = time.monotonic()
         results = keep_best_on_mjx(env, [(c, st, res) for (c, st), res in zip(starts, results)], ctl.feedforward_check_s,

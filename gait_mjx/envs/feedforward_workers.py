@@ -7,10 +7,12 @@ independent, so ``learn_feedforward_jobs(twin, jobs, ...)`` runs them in up to `
 
 A job is ``(combination, start_state)``: a combination of the twin env (a WalkerEnv with the feedforward off
 and a deterministic reset: ``WalkerEnv.feedforward_twin()``) and its unbatched env start state.
-A worker gets the twin's very config object, the combination's subject and link-mass scale and the start state
-(NumPy, ``jax.device_get``), builds ``WalkerEnv(config, [subject], (mass_scale,))`` (its combination 0 is the
-same walker: the same MjModel, gains and limits) and runs ``learn_feedforward(env, 0, start, ...)`` on the CPU
-(``JAX_PLATFORMS=cpu``, one thread), so the results equal the in-process ones bit for bit.
+A worker gets the twin's very config object, the combination's subject and link-mass scale (its job file),
+builds ``WalkerEnv(config, [subject], (mass_scale,))`` (its combination 0 is the same walker: the same MjModel,
+gains and limits), then reads the start state from its stdin (NumPy, ``jax.device_get``, pickled) and runs
+``learn_feedforward(env, 0, start, ...)`` on the CPU (``JAX_PLATFORMS=cpu``, one thread), so the results equal
+the in-process ones bit for bit. ``learn_feedforward_started`` launches the workers before the start states
+exist (the twin's reset compiles meanwhile) and hands each its start when it is ready.
 
 With one worker (or one job) everything runs in this process, as ``learn_feedforward(twin, combination, ...)``
 calls. The worker count is a host resource setting, not part of the saved config: ``default_workers`` (one
@@ -26,7 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from gait_mjx.envs.feedforward import FeedforwardResult, learn_feedforward
 
@@ -85,13 +87,26 @@ def learn_feedforward_jobs(twin, jobs: Sequence[tuple[int, Any]], iterations: in
 
     ``workers``: processes at a time (None: ``default_workers(len(jobs))``); <= 1 or one job runs in this
     process. ``seconds`` / ``transient_s``: the learning window and the part of it not scored (s)."""
-    workers = default_workers(len(jobs)) if workers is None else int(workers)
+    starts = [start for _, start in jobs]
+    return learn_feedforward_started(twin, [c for c, _ in jobs], lambda: starts, iterations, harmonics, gain, seconds,
+                                     transient_s, workers)[0]
+
+
+def learn_feedforward_started(twin, combinations: Sequence[int], start_states: Callable[[], list], iterations: int,
+                              harmonics: int, gain: float, seconds: float, transient_s: float,
+                              workers: int | None = None) -> tuple[list[FeedforwardResult], list]:
+    """``learn_feedforward_jobs`` with the start states still to compute: ``start_states()`` (their list, in the
+    order of ``combinations``) is called once the worker processes are launched, which import JAX and MuJoCo and
+    build their walkers meanwhile (~4 s of a GPU host's cold setup), and is handed to them through their stdin.
+    In this process (one worker or one job) it is called first. Returns (the results, the start states)."""
+    workers = default_workers(len(combinations)) if workers is None else int(workers)
     args = (iterations, harmonics, gain, seconds, transient_s)
-    if workers <= 1 or len(jobs) <= 1:
-        return [_learn(twin, c, start, args) for c, start in jobs]
-    payloads = [_payload(twin, c, start, args) for c, start in jobs]
+    if workers <= 1 or len(combinations) <= 1:
+        starts = list(start_states())
+        return [_learn(twin, c, start, args) for c, start in zip(combinations, starts)], starts
+    payloads = [_payload(twin, c, args) for c in combinations]
     with tempfile.TemporaryDirectory(prefix="gait_mjx_ilc_") as tmp:
-        return _run_workers(payloads, workers, tmp)
+        return _run_workers(payloads, start_states, workers, tmp)
 
 
 def _learn(env, combination: int, start, args: tuple) -> FeedforwardResult:
@@ -99,15 +114,13 @@ def _learn(env, combination: int, start, args: tuple) -> FeedforwardResult:
     return learn_feedforward(env, combination, start, iterations, harmonics, gain, seconds=seconds, transient_s=transient_s)
 
 
-def _payload(twin, combination: int, start, args: tuple) -> dict:
-    """What one worker needs, picklable: the twin's config, the combination's subject and scale, the start (NumPy)."""
-    import jax
-
+def _payload(twin, combination: int, args: tuple) -> dict:
+    """What one worker needs before its start state, picklable: the twin's config, the combination's subject and scale."""
     import gait_mjx
 
     i, k = twin.combinations[combination]
-    return {"config": twin.config, "subject": twin.subjects[i], "mass_scale": float(k),
-            "start": jax.device_get(start), "args": args, "gait_mjx_file": os.path.abspath(gait_mjx.__file__)}
+    return {"config": twin.config, "subject": twin.subjects[i], "mass_scale": float(k), "args": args,
+            "gait_mjx_file": os.path.abspath(gait_mjx.__file__)}
 
 
 def worker_environ() -> dict[str, str]:
@@ -124,8 +137,20 @@ def worker_command(job_file: str, result_file: str) -> list[str]:
     return [sys.executable, "-m", "gait_mjx.envs.feedforward_workers", job_file, result_file]
 
 
-def _run_workers(payloads: list[dict], workers: int, tmp: str) -> list[FeedforwardResult]:
-    """Run the payloads in at most ``workers`` subprocesses at a time (the rest queued); results in order."""
+def _hand_start(proc: subprocess.Popen, start_bytes: bytes) -> None:
+    """Write a worker's pickled start state to its stdin and close it; a worker that has already exited is left
+    to ``_read_result`` (its exit code and stderr say why)."""
+    try:
+        proc.stdin.write(start_bytes)
+        proc.stdin.close()
+    except (BrokenPipeError, OSError):
+        pass
+
+
+def _run_workers(payloads: list[dict], start_states: Callable[[], list], workers: int,
+                 tmp: str) -> tuple[list[FeedforwardResult], list]:
+    """Run the payloads in at most ``workers`` subprocesses at a time (the rest queued), the first ones launched
+    before ``start_states()`` is called; results in order, and the start states."""
     files = []
     for n, p in enumerate(payloads):
         job, res, err = (os.path.join(tmp, f"job{n}.{ext}") for ext in ("pkl", "result.pkl", "stderr"))
@@ -134,14 +159,30 @@ def _run_workers(payloads: list[dict], workers: int, tmp: str) -> list[Feedforwa
         files.append((job, res, err))
     env = worker_environ()
     queue, running, results = list(range(len(payloads))), {}, {}
+    starts, start_bytes = None, None
+
+    def launch(n: int) -> None:
+        job, res, err = files[n]
+        with open(err, "wb") as ferr:
+            running[n] = subprocess.Popen(worker_command(job, res), env=env, stdin=subprocess.PIPE,
+                                          stdout=subprocess.DEVNULL, stderr=ferr)
+        if start_bytes is not None:
+            _hand_start(running[n], start_bytes[n])
+
     try:
+        while queue and len(running) < workers:
+            launch(queue.pop(0))
+        starts = list(start_states())  # the workers import and build their walkers meanwhile
+        if len(starts) != len(payloads):
+            raise ValueError(f"start_states() gave {len(starts)} start states for {len(payloads)} jobs")
+        import jax
+
+        start_bytes = [pickle.dumps(jax.device_get(s), protocol=pickle.HIGHEST_PROTOCOL) for s in starts]
+        for n, proc in running.items():
+            _hand_start(proc, start_bytes[n])
         while queue or running:
             while queue and len(running) < workers:
-                n = queue.pop(0)
-                job, res, err = files[n]
-                with open(err, "wb") as ferr:
-                    running[n] = subprocess.Popen(worker_command(job, res), env=env, stdin=subprocess.DEVNULL,
-                                                  stdout=subprocess.DEVNULL, stderr=ferr)
+                launch(queue.pop(0))
             done = [n for n, proc in running.items() if proc.poll() is not None]
             for n in done:
                 proc = running.pop(n)
@@ -152,7 +193,7 @@ def _run_workers(payloads: list[dict], workers: int, tmp: str) -> list[Feedforwa
         for proc in running.values():  # only after a failure: stop the workers this call started
             proc.kill()
             proc.wait()
-    return [results[n] for n in range(len(payloads))]
+    return [results[n] for n in range(len(payloads))], starts
 
 
 def _read_result(subject_id: str, returncode: int, result_file: str, stderr_file: str) -> FeedforwardResult:
@@ -182,7 +223,8 @@ def main(argv: Sequence[str]) -> int:
     if mine != p["gait_mjx_file"]:
         raise SystemExit(f"worker imported gait_mjx from {mine}, the parent from {p['gait_mjx_file']}; set PYTHONPATH")
     env = WalkerEnv(p["config"], [p["subject"]], (p["mass_scale"],))
-    res = _learn(env, 0, p["start"], p["args"])
+    start = pickle.load(sys.stdin.buffer)  # the parent writes it once computed (learn_feedforward_started)
+    res = _learn(env, 0, start, p["args"])
     tmp = result_file + ".tmp"
     with open(tmp, "wb") as f:
         pickle.dump(res, f, protocol=pickle.HIGHEST_PROTOCOL)

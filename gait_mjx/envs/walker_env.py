@@ -484,18 +484,19 @@ class WalkerEnv(Env):
         subject adapting must not change the program (the background compile's placeholder cannot know it)."""
         learnt = [any(getattr(k, "name", None) in LEARNT_SYS_LEAVES for k in path)
                   for path, _ in jax.tree_util.tree_flatten_with_path(self._sys_list[0])[0]]
-        flat = [jax.tree_util.tree_flatten(s) for s in self._sys_list]
+        flat = [jax.tree_util.tree_flatten(s) for s in jax.device_get(self._sys_list)]  # one transfer, not one per leaf
         treedef = flat[0][1]
         for _, td in flat[1:]:
             if td != treedef:
                 raise EnvConfigError("walker systems differ in structure; they cannot share one batch")
         leaves_per = list(zip(*[f[0] for f in flat]))  # per leaf: tuple over combinations
+        shared = jax.tree_util.tree_leaves(self._sys_list[0])  # an unbatched leaf stays combination 0's own (device) array
         idx = np.asarray(combinations, dtype=int)
         out_leaves, axes = [], []
         for vals, is_learnt in zip(leaves_per, learnt):
             arrs = [np.asarray(v) for v in vals]
             if share_equal and not is_learnt and all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
-                out_leaves.append(vals[0])
+                out_leaves.append(shared[len(out_leaves)])
                 axes.append(None)
             else:
                 out_leaves.append(jnp.asarray(np.stack(arrs)[idx]))

@@ -58,6 +58,48 @@ def test_workers_learn_the_same_feedforward_bit_for_bit(twin_jobs, in_process):
     assert np.abs(in_process[0].candidates[1]).max() > 1.0  # a real ILC step, not two zero feedforwards
 
 
+def _recording_popen(monkeypatch):
+    """Every worker process launched from here on, in launch order."""
+    procs, real = [], fw.subprocess.Popen
+
+    def popen(*a, **k):
+        procs.append(real(*a, **k))
+        return procs[-1]
+
+    monkeypatch.setattr(fw.subprocess, "Popen", popen)
+    return procs
+
+
+def test_workers_start_before_the_start_states_exist(twin_jobs, in_process, monkeypatch):
+    """learn_feedforward_started launches the workers, then asks for the starts (the twin's reset compiles while
+    the workers import and build their walkers), and learns what the in-process ILC learns from them."""
+    twin, jobs = twin_jobs
+    procs = _recording_popen(monkeypatch)
+    launched_when_asked = []
+
+    def starts():
+        launched_when_asked.append(len(procs))
+        return [s for _, s in jobs]
+
+    out, got = fw.learn_feedforward_started(twin, [c for c, _ in jobs], starts, workers=2, **ILC)
+    assert launched_when_asked == [2]
+    assert got[0] is jobs[0][1] and got[1] is jobs[1][1]
+    for a, b in zip(out, in_process):
+        _assert_equal(a, b)
+
+
+def test_a_failing_start_stops_the_workers(twin_jobs, monkeypatch):
+    twin, jobs = twin_jobs
+    procs = _recording_popen(monkeypatch)
+
+    def starts():
+        raise RuntimeError("the reset failed")
+
+    with pytest.raises(RuntimeError, match="the reset failed"):
+        fw.learn_feedforward_started(twin, [c for c, _ in jobs], starts, workers=2, **ILC)
+    assert len(procs) == 2 and all(p.poll() is not None for p in procs)  # none left waiting for its start
+
+
 def test_the_env_learns_in_workers_when_told(monkeypatch, in_process):
     monkeypatch.setenv(fw.WORKERS_ENV, "2")
     env = WalkerEnv(_config(), load_references(default_reference_path(), SUBJECTS), SCALES)
