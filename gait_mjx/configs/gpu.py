@@ -9,9 +9,12 @@ update, so K=8 adds a third to the step (7.7 ms: 529 k env steps/s, 1.03 k updat
 measured 538 k and 1.05 k); other K were not yet compared for learning speed per second. Larger
 learning rates than the paper's (3e-4 / 1e-3) go with the larger batches; the stopping rule is the paper's threshold (mean return > 250) over the last 4096 episodes
 (DDPGConfig.episode_window: one per walker); max_episodes is raised since 10,000 episodes over all walkers
-would stop after ~2.5 episodes per walker. Discount 0.95 as in the cpu config (docs/training.md); on one H200
-a 3-minute run of this config reached 0.0055 / 0.0050 rad in `gait-mjx eval`
-(experiments/results/eval_gpu_h200_final/report.md).
+would stop after ~2.5 episodes per walker. Discount 0.95 as in the cpu config (docs/training.md). On the rig the
+return rule is met within ~20 epochs (PD + feedforward walks well before any training), so the config as it
+stands stops there; a 3-minute run on one H100 (``--set run.stop_return=none`` and quality targets below PD +
+feedforward's) reached 0.0022 / 0.0017 rad in `gait-mjx eval`, the cpu config's result
+(experiments/results/eval_gpu_h100_rig/report.md; an H200 run before the sensing delay and the 120 N*m hips:
+0.0055 / 0.0050, experiments/results/eval_gpu_h200_final/report.md).
 
 Measured on one H200 (experiments/results/train_gpu_nvidia-h200.json): 526 k env steps/s, 1027 updates/s;
 the rule was not reached in 15 min (444 M env steps; the statistic peaked at 181) because two of the five
@@ -21,9 +24,9 @@ Quality inside training (gait_mjx/training/quality.py): every 24 epochs (~9 s of
 on one H100/H200) the deterministic evaluation of the 5 subjects at nominal mass, the per-cycle hip / knee
 RMSE of ``gait-mjx eval``; one evaluation is one jitted rollout of ~1700 sequential control steps, ~5 s on
 an H100 (``quality/eval_s``), so every 12 epochs halved the training rate. The run stops at 0.008 / 0.008
-rad with no fall (what the cpu config's policy reached; about 60 % below plain PD on the rig): the method's
-0.028 / 0.035 is below plain PD on the rig already, so stopping there would stop at the first check
-(``experiments/time_to_quality.py RUN_DIR`` reads the time to either from the log).
+rad with no fall (what the cpu config's policy reached before the sensing delay and the new ILC; PD +
+feedforward is at 0.0022 / 0.0017 now, so this stop, like the method's 0.028 / 0.035, is met at the first
+check: ``experiments/time_to_quality.py RUN_DIR`` reads the time to either from the log).
 
 TD3's critic (two Q heads, target smoothing 0.2 clipped at 0.5, actor every 2nd update) and exploration
 sigma 0.1, as the cpu config (docs/training.md); this combination with the feedforward env has not been
