@@ -51,6 +51,13 @@ def adapt_step_size(gain_per_cycle: Any, physics_dt_s: Any, stride_time_s: Any) 
     return gain_per_cycle * physics_dt_s / stride_time_s
 
 
+def adaptation_started(time_s: Any, after_s: float, physics_dt_s: float, xp: Any = jnp) -> Any:
+    """1.0 once a control step starting at ``time_s`` (s since the reset) is at least ``after_s`` in
+    (``control.feedforward_adapt_after_s``), else 0.0: half a physics step of slack, so that float32 (MJX) and
+    float64 (the C twin) clocks agree at the threshold."""
+    return (xp.asarray(time_s) >= after_s - 0.5 * physics_dt_s).astype(xp.float32)
+
+
 def harmonics_mask(n_coeffs: int, harmonics: int, xp: Any = jnp) -> Any:
     """[2H+1] ones on a0 and on the cos / sin terms of harmonics 1..``harmonics``, zeros above (0 = all H)."""
     h = (n_coeffs - 1) // 2

@@ -73,6 +73,9 @@ class ControlConfig:
     feedforward_adapt_per_cycle: float = 0.0
     # the online adaptation moves only the feedforward's harmonics 1..this (and its mean); 0 = all of them
     feedforward_adapt_harmonics: int = 0
+    # the online adaptation starts this many seconds after a reset (control steps that begin earlier hold the
+    # ILC's feedforward: the start's transient, whose errors are not the gait's, is not learnt); 0 = from the reset
+    feedforward_adapt_after_s: float = 0.0
     # the PD reads the joint angles and rates of this many physics steps ago (a robot's sensing and bus delay;
     # 0 = the state of this very step, as before); the observation and the reward read the present state
     sensing_delay_steps: int = 0
@@ -108,6 +111,9 @@ class ControlConfig:
             raise ControlConfigError(
                 f"control.feedforward_adapt_harmonics = {self.feedforward_adapt_harmonics!r}: expected a whole number 0 (all) .. "
                 f"feedforward_harmonics ({self.feedforward_harmonics})")
+        if not (0.0 <= self.feedforward_adapt_after_s <= 60.0):
+            raise ControlConfigError(
+                f"control.feedforward_adapt_after_s = {self.feedforward_adapt_after_s!r}: expected 0 (from the reset) .. 60 s")
         if not (isinstance(self.sensing_delay_steps, int) and 0 <= self.sensing_delay_steps <= 50):
             raise ControlConfigError(
                 f"control.sensing_delay_steps = {self.sensing_delay_steps!r}: expected a whole number of physics steps, 0..50")

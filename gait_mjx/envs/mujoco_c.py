@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, aligned_phases, aligned_signal
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, adaptation_started, aligned_phases, aligned_signal
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval_np
 from gait_mjx.envs.walker_env import WalkerEnv
@@ -166,6 +166,8 @@ class CWalker:
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         rate = 1.0 / self.stride_time_s
         adapting = bool(self._adapt_step) and self._ff is not None
+        after_s = env.config.control.feedforward_adapt_after_s
+        adapt_step = self._adapt_step * (float(adaptation_started(self.data.time, after_s, env.physics_dt, xp=np)) if after_s > 0 else 1.0)
         aligned = env.config.control.feedforward_signal == "undelayed"
         at_physics_rate = env.config.control.pd_at_physics_rate
         tau, fb = self._torque(self.phase, action)
@@ -177,7 +179,7 @@ class CWalker:
                 signal, ph_learn = self.aligned_feedback(ph) if aligned else (fb, ph)
             self.step_torque(tau)
             if adapting:
-                self._ff = adapt_feedforward(self._ff, signal, ph_learn, self._adapt_step, xp=np,
+                self._ff = adapt_feedforward(self._ff, signal, ph_learn, adapt_step, xp=np,
                                              harmonics=env.config.control.feedforward_adapt_harmonics)
             if on_physics_step is not None:
                 on_physics_step()

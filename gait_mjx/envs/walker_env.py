@@ -108,7 +108,7 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, aligned_phases, aligned_signal
+from gait_mjx.control.adaptation import adapt_feedforward, adapt_step_size, adaptation_started, aligned_phases, aligned_signal
 from gait_mjx.control.pd import compose_torque, leg_gravity_torque, pd_torque
 from gait_mjx.data.fourier import fourier_eval, fourier_eval_np
 from gait_mjx.data.reference import GaitReference, ReferenceError, SubjectReference, reference_state
@@ -716,6 +716,8 @@ class WalkerEnv(Env):
         adapting = self.uses_feedforward_adaptation
         ff0 = state.info["ff_adapt"] if adapting else None
         step_size = adapt_step_size(sys.ff_adapt_per_cycle, self._phys_dt, sys.ref.stride_time_s)  # 0 where the slot's feedforward is off
+        if adapting and cfg.control.feedforward_adapt_after_s > 0:  # held until the start's transient is over
+            step_size = step_size * adaptation_started(d0.time, cfg.control.feedforward_adapt_after_s, self._phys_dt, xp=jnp)
         aligned = cfg.control.feedforward_signal == "undelayed"  # adapt on the delay-aligned error, not the loop's PD
         delayed = self.sensing_delay_steps > 0
         past0 = state.info["sensed"] if delayed else None  # [k, 2, n_act]: the k physics steps before this one, oldest first

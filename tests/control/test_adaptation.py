@@ -117,7 +117,8 @@ def test_a_torque_lead_teaches_the_feedforwards_own_advance_and_an_error_lead_do
 
 @pytest.mark.parametrize("override", ["control.feedforward_adapt_per_cycle=-0.1", "control.feedforward_adapt_per_cycle=1.5",
                                       "control.feedforward_adapt_per_cycle=nan", "control.feedforward_adapt_harmonics=-1",
-                                      "control.feedforward_adapt_harmonics=99"])
+                                      "control.feedforward_adapt_harmonics=99", "control.feedforward_adapt_after_s=-1",
+                                      "control.feedforward_adapt_after_s=61", "control.feedforward_adapt_after_s=inf"])
 def test_bad_adaptation_settings_name_the_key(override):
     with pytest.raises(ValueError, match=override.split("=")[0].replace(".", r"\.")):  # a one-line error naming the key
         apply_overrides(rehab_env_config(), [override]).validate()
@@ -159,4 +160,37 @@ def test_the_env_and_its_c_twin_adapt_alike_and_a_reset_starts_from_the_ilcs_fee
     moved = np.asarray(s.info["ff_adapt"]) - learnt["2014015"]
     assert np.abs(moved).max() > 1e-3  # it adapted
     # the same law on each engine's own (nearly equal) state: the same adaptation within 2 %
+    np.testing.assert_allclose(cw.feedforward - learnt["2014015"], moved, rtol=0.02, atol=0.02 * np.abs(moved).max())
+
+
+def test_the_adaptation_waits_its_start_delay_on_both_engines():
+    """control.feedforward_adapt_after_s: the feedforward is held for the control steps that begin before it
+    (the ILC's, exactly), then adapts on the env and on its C twin alike."""
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.mujoco_c import CWalker
+    from gait_mjx.envs.walker_env import WalkerEnv
+
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=1", "control.feedforward_check_s=0",
+                                               "control.feedforward_adapt_per_cycle=0.5", "control.feedforward_adapt_after_s=0.1",
+                                               "reset.random_phase=false", "reset.noise_q_rad=0", "reset.noise_dq_radps=0"])
+    subj = load_references(default_reference_path(), ["2014015"])
+    learnt = {"2014015": np.random.default_rng(1).normal(0.0, 3.0, (4, 2 * cfg.control.feedforward_harmonics + 1))}
+    env = WalkerEnv(cfg, subj, feedforward=learnt)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    ff0 = np.asarray(s.info["ff_adapt"])
+    cw = CWalker(env)
+    cw.set_state(s)
+    cff0 = cw.feedforward.copy()
+    step = jax.jit(env.step)
+    held = round(0.1 / env.dt)  # control steps that begin before 0.1 s
+    for _ in range(held):
+        s = step(s, jnp.zeros(4))
+        cw.control_step(np.zeros(4))
+    np.testing.assert_array_equal(np.asarray(s.info["ff_adapt"]), ff0)  # held, to the bit
+    np.testing.assert_array_equal(cw.feedforward, cff0)
+    for _ in range(20):
+        s = step(s, jnp.zeros(4))
+        cw.control_step(np.zeros(4))
+    moved = np.asarray(s.info["ff_adapt"]) - learnt["2014015"]
+    assert np.abs(moved).max() > 1e-3  # it adapts once the delay is over
     np.testing.assert_allclose(cw.feedforward - learnt["2014015"], moved, rtol=0.02, atol=0.02 * np.abs(moved).max())
