@@ -142,7 +142,12 @@ def rehab_env_config() -> WalkerEnvConfig:
       knee: +54 % / +106 % held fixed, +45 / +39 % at 0.1, +32 / +9 % at 0.25, +47 / +11 % at 0.5, +66 / +72 %
       adapting harmonics 1-4 only (docs/envs.md "Adapting the feedforward while walking"). A subject whose
       adapting candidates all track worse than plain PD held on the MJX check keeps plain PD without adaptation
-      (held-out 2015043: its ILC and the adaptation walk it into another gait).
+      (held-out 2015043: its ILC and the adaptation walk it into another gait). The adaptation starts 3 s after a
+      reset (``control.feedforward_adapt_after_s``, the ILC's own transient): from a perturbed start it learnt the
+      start's transient errors and took ~8 strides to recover (2014004 x1.05, the eval's third start: hip 0.00365
+      -> 0.00237 rad over the kept cycles, +23 % on their mean); held for 3 s, PD + ff over the eval's 3 perturbed
+      starts changes by +7.5 % / +4.7 % at +-5 % mass instead of +11.2 % / +6.5 % (docs/envs.md "Adapting the
+      feedforward while walking").
     * Hip motors of +-120 N*m (``control.hip_torque_limit_nm``; the knee's 80): the motor sized to the gait. PD +
       feedforward asks the hip for up to 102 N*m at swing initiation (2014004 and 2014001, phase 0.60-0.65: the
       thigh's acceleration and the toe still on the belt), so at 80 the hip sat at its limit for 8 % of the steps
@@ -173,7 +178,7 @@ def rehab_env_config() -> WalkerEnvConfig:
                                     residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
                                     feedforward_check_s=20.0, feedforward_adapt_per_cycle=0.25,
-                                    hip_torque_limit_nm=120.0),
+                                    feedforward_adapt_after_s=3.0, hip_torque_limit_nm=120.0),
         reward=dataclasses.replace(env.reward, p_pd=500.0, r_speed=0.0, r_track=20.0, track_sigma_rad=0.025,
                                    p_smooth=20.0, p_residual=5.0),
     )
