@@ -143,7 +143,8 @@ def test_the_env_and_its_c_twin_adapt_alike_and_a_reset_starts_from_the_ilcs_fee
     from gait_mjx.envs.walker_env import WalkerEnv
 
     cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=1", "control.feedforward_check_s=0",
-                                               "control.feedforward_adapt_per_cycle=0.5", "reset.random_phase=false",
+                                               "control.feedforward_adapt_per_cycle=0.5", "control.feedforward_adapt_after_s=0",
+                                               "reset.random_phase=false",
                                                "reset.noise_q_rad=0", "reset.noise_dq_radps=0"])
     subj = load_references(default_reference_path(), ["2014015"])
     learnt = {"2014015": np.random.default_rng(1).normal(0.0, 3.0, (4, 2 * cfg.control.feedforward_harmonics + 1))}

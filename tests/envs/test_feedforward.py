@@ -45,7 +45,8 @@ def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
 def adapt_env():
     cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=2", "control.feedforward_window_s=3",
                                                "control.feedforward_transient_s=1", "control.feedforward_check_s=3",
-                                               "control.feedforward_adapt_per_cycle=0.25"])
+                                               "control.feedforward_adapt_per_cycle=0.25",
+                                               "control.feedforward_adapt_after_s=0"])  # adapting from the first step
     return WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
 
 
@@ -97,7 +98,8 @@ def test_where_every_adapting_candidate_is_worse_than_plain_pd_held_the_subject_
 def test_a_subject_kept_held_does_not_adapt_on_either_engine():
     from gait_mjx.envs.mujoco_c import CWalker
 
-    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=1", "control.feedforward_check_s=0"])
+    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=1", "control.feedforward_check_s=0",
+                                               "control.feedforward_adapt_after_s=0"])  # adapting from the first step
     subj = load_references(default_reference_path(), ["2014015", "2014019"])
     shape = (4, 2 * cfg.control.feedforward_harmonics + 1)
     known = {"2014015": np.ones(shape), "2014019": np.ones(shape)}
