@@ -49,22 +49,28 @@ def variant_rows(policy, subjects, overrides: list[str]):
 
 
 def worst_change(rows, seeds) -> dict:
-    """The eval's "over perturbed starts" statistic: per subject and joint, the mean over starts at x0.95 / x1.05
-    against the mean over starts at x1; the worst over subjects and both scales."""
-    mean = {}
-    for r in rows:
-        mean.setdefault((r["subject"], r["mass_scale"]), []).append((r["hip_rad"], r["knee_rad"]))
+    """The eval's "over perturbed starts" statistic (``evaluation.results.perturbed_robustness``, the function
+    ``gait-mjx eval`` reports it with) of PD + ff's rows: per joint the worst change at the +-5 % scales of the mean
+    over starts against x1's, with where it is, and x1's mean over subjects."""
+    from gait_mjx.evaluation.results import perturbed_robustness
+
+    per_start, by_seed = {}, {}
+    for r in rows:  # the fields of walker_metrics that the statistic reads: rmse_rad[joint] = (mean over cycles, sd)
+        by_seed.setdefault((r["subject"], r["mass_scale"], "pd_ff"), {})[r["seed"]] = {
+            "rmse_rad": {"hip": (r["hip_rad"], 0.0), "knee": (r["knee_rad"], 0.0)}}
+    for key, m in by_seed.items():
+        per_start[key] = [m.get(sd) for sd in seeds]
+    scales = sorted({r["mass_scale"] for r in rows})
+    res = perturbed_robustness(per_start, scales, seeds)
     out = {}
-    for j, joint in enumerate(("hip", "knee")):
-        best = (-np.inf, None)
-        for (sid, ms), v in mean.items():
-            if ms not in (0.95, 1.05):
-                continue
-            c = 100.0 * (np.mean([x[j] for x in v]) / np.mean([x[j] for x in mean[(sid, 1.0)]]) - 1.0)
-            best = max(best, (c, f"{sid} x{ms}"))
-        out[joint] = {"change_pct": float(best[0]), "where": best[1]}
-    out["x1_mean_over_subjects_rad"] = {joint: float(np.mean([np.mean([x[j] for x in v]) for (sid, ms), v in mean.items() if ms == 1.0]))
-                                         for j, joint in enumerate(("hip", "knee"))}
+    for joint in ("hip", "knee"):
+        worst = res["worst_change_pct_within_5pct"]["pd_ff"][joint]
+        where = next(f"{sid} x{ms}" for sid, by_ctrl in res["subjects"].items() for ms in (0.95, 1.05)
+                     if str(ms) in by_ctrl["pd_ff"] and by_ctrl["pd_ff"][str(ms)]["change_pct"][joint] == worst)
+        out[joint] = {"change_pct": float(worst), "where": where}
+    out["x1_mean_over_subjects_rad"] = {
+        joint: float(np.mean([by_ctrl["pd_ff"]["1.0"]["rmse_mean_rad"][joint] for by_ctrl in res["subjects"].values()]))
+        for joint in ("hip", "knee")}
     return out
 
 

@@ -338,7 +338,6 @@ def learn_subjects(env, subject_indices, compiler=None) -> tuple[dict[int, Feedf
         twin, nominal, start_states, ctl.feedforward_iterations, ctl.feedforward_harmonics, ctl.feedforward_gain,
         seconds=ctl.feedforward_window_s, transient_s=ctl.feedforward_transient_s)
     timing["ilc_s"] = time.monotonic() - t0 - timing["start_s"]  # the ILC beyond the start states
-    timing = {"start_s": timing["start_s"], "ilc_s": timing["ilc_s"]}
     starts = list(zip(nominal, start_list))  # (nominal combination, its start state)
     if ctl.feedforward_check_s > 0:  # every iteration's feedforward on the MJX walker itself; keep the best there
         t0 = time.monotonic()
