@@ -27,11 +27,12 @@ from gait_mjx.evaluation.plan import (  # noqa: F401  (EvaluationError, SimplePo
     eval_plan,
     feedforward_adapt_of,
     feedforward_of,
+    heldout_perturbed_plan,
     perturbed_plan,
     plan_env_config,
     run_plan,
 )
-from gait_mjx.evaluation.results import NOMINAL, Record, assemble, perturbed_robustness  # noqa: F401  (Record: part of this API)
+from gait_mjx.evaluation.results import NOMINAL, Record, assemble, perturbed_robustness, smoothness_over_starts  # noqa: F401  (Record: part of this API)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -144,7 +145,10 @@ def evaluate(
     ``eval_plan(subjects, trained_ids, **plan_options)``: ``mass_scales``, ``cycles``, ``n_steps``,
     ``deterministic_reset``, ``perturbed_starts``); write the report when ``out_dir``. With
     ``plan.perturbed_starts`` the robustness subjects run again from that many perturbed starts
-    (``perturbed_plan``), after the main rollouts and apart from them: ``results["robustness_perturbed"]``.
+    (``perturbed_plan``), after the main rollouts and apart from them: ``results["robustness_perturbed"]``; the
+    held-out subjects from the same starts at the nominal mass, in rollouts of their own (``heldout_perturbed_plan``):
+    ``results["heldout_perturbed"]``; and the torque rate of both over the starts (``results.smoothness_over_starts``):
+    ``results["smoothness_perturbed"]``.
 
     ``video``: number of subjects whose policy rollout is rendered (0 = none). Returns the results dict
     (what metrics.json holds)."""
@@ -169,12 +173,19 @@ def evaluate(
     results["protocol"]["deterministic_reset"] = plan.reset == "deterministic"
     results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool, str))}
     results["rig"] = rig_summary(env_cfg)
-    pplan = perturbed_plan(plan)
+    pplan, hplan = perturbed_plan(plan), heldout_perturbed_plan(plan)
     if pplan is not None:
         results["robustness_perturbed"] = run_perturbed_starts(policy, pplan, feedforward_of(rollouts), log,
                                                                feedforward_adapt_of(rollouts))
     elif plan.perturbed_starts:
-        log(f"eval: no perturbed starts ({'no subject runs at every mass scale' if len(scales) > 1 else 'only the nominal mass scale'})")
+        log(f"eval: no perturbed starts of the training subjects "
+            f"({'no subject runs at every mass scale' if len(scales) > 1 else 'only the nominal mass scale'})")
+    if hplan is not None:
+        results["heldout_perturbed"] = run_perturbed_starts(policy, hplan, feedforward_of(rollouts), log,
+                                                            feedforward_adapt_of(rollouts), prefix="eval, held-out perturbed starts")
+    if pplan is not None or hplan is not None:
+        results["smoothness_perturbed"] = smoothness_over_starts(
+            [("trained", results.get("robustness_perturbed")), ("heldout", results.get("heldout_perturbed"))])
     by_id = {s.subject_id: s for s in subjects}
     if out_dir is not None:
         out_dir = pathlib.Path(out_dir)
@@ -193,7 +204,7 @@ def evaluate(
 
 
 def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None, log: Callable[[str], None] = print,
-                         feedforward_adapt: dict | None = None) -> dict[str, Any]:
+                         feedforward_adapt: dict | None = None, prefix: str = "eval, perturbed starts") -> dict[str, Any]:
     """Roll out ``plan`` (a ``perturbed_plan``: seeds x the env config's own reset) and summarise it with
     ``results.perturbed_robustness``; ``feedforward`` / ``feedforward_adapt``: the main rollouts' (the same, not
     learnt again). Adds the
@@ -203,7 +214,7 @@ def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None
     t0 = time.time()
     by_id = {s.subject_id: s for s in plan.subjects}
     per_start: dict[tuple[str, float, str], dict[int, dict]] = {}
-    rollouts = run_plan(policy, plan, log, prefix="eval, perturbed starts", feedforward=feedforward,
+    rollouts = run_plan(policy, plan, log, prefix=prefix, feedforward=feedforward,
                         feedforward_adapt=feedforward_adapt)
     for r in rollouts:
         for i, slot in enumerate(r.slots):
@@ -215,7 +226,7 @@ def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None
     out["reset"] = {"random_phase": bool(rs.random_phase), "noise_q_rad": float(rs.noise_q_rad), "noise_dq_radps": float(rs.noise_dq_radps)}
     out["duration_s"] = max(r.n_steps * r.dt for r in rollouts)
     out["elapsed_s"] = time.time() - t0
-    log(f"eval: perturbed starts done in {out['elapsed_s']:.1f} s")
+    log(f"{prefix}: done in {out['elapsed_s']:.1f} s")
     return out
 
 

@@ -133,6 +133,19 @@ def perturbed_plan(plan: EvalPlan) -> EvalPlan | None:
                                reset="training", record_qpos=False, perturbed_starts=0)
 
 
+def heldout_perturbed_plan(plan: EvalPlan) -> EvalPlan | None:
+    """The held-out subjects of ``plan`` (its ``nominal_only``) from the same perturbed starts as ``perturbed_plan``'s
+    (seeds 1..N, the env config's own reset), at the nominal mass only (no mass robustness is claimed for them):
+    their tracking and smoothness over starts. Their own rollouts, apart from the training subjects' (whose numbers
+    then do not depend on them). None without perturbed starts or held-out subjects."""
+    n = check_perturbed_starts(plan.perturbed_starts)
+    subjects = tuple(s for s in plan.subjects if s.subject_id in plan.nominal_only)
+    if n == 0 or not subjects:
+        return None
+    return dataclasses.replace(plan, subjects=subjects, mass_scales=(NOMINAL,), nominal_only=frozenset(),
+                               seeds=tuple(range(1, n + 1)), reset="training", record_qpos=False, perturbed_starts=0)
+
+
 def sweep_plan(subjects: Sequence, controllers: Sequence[str] = ("policy", "pd"), mass_scales: Sequence[float] = (NOMINAL,),
                kp_scales: Sequence[float] = (1.0,), kd_scales: Sequence[float] = (1.0,), seeds: Sequence[int] = (0,),
                cycles: CycleConfig = CycleConfig(), n_steps: int | None = None, noisy_reset: bool = False) -> EvalPlan:

@@ -141,6 +141,9 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         lo, hi = METHOD["torque_range_nm"][j]
         L.append(f"| {j} torque range (N·m), all subjects | {lo:g} .. {hi:g} | {_rng((ov.get('policy') or {}).get('torque_range_nm', {}).get(j))} | {_rng((ov.get('pd') or {}).get('torque_range_nm', {}).get(j))} |")
     L.append(f"| torque-rate RMS (N·m/s), mean over subjects | lower than PD | {fmt_num((ov.get('policy') or {}).get('torque_rate_rms'), 1)} | {fmt_num((ov.get('pd') or {}).get('torque_rate_rms'), 1)} |")
+    sm = results.get("smoothness_perturbed") or {}
+    if sm.get("groups"):
+        L.append(smoothness_row(sm))
     L.append(f"| time until error stays < {P['error_threshold_rad']} rad (s), worst joint, mean over subjects | \"fast transient\" | {fmt_num((ov.get('policy') or {}).get('time_to_below_threshold_s'), 2)} | {fmt_num((ov.get('pd') or {}).get('time_to_below_threshold_s'), 2)} |")
     L.append(f"| time walked before a fall (s), mean (min) over subjects, of {P['duration_s']:.1f} s | 10 s | "
              f"{fmt_num((ov.get('policy') or {}).get('walked_s'), 1)} ({fmt_num((ov.get('policy') or {}).get('walked_min_s'), 1)}) | "
@@ -304,6 +307,8 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.append("")
     if rp.get("subjects"):
         L.extend(perturbed_section(rp))
+    if sm.get("subjects"):
+        L.extend(smoothness_section(sm))
     # ---- figures
     figs = results.get("figures") or {}
     if figs:
@@ -393,6 +398,50 @@ def perturbed_section(rp: Mapping[str, Any]) -> list[str]:
     else:
         L.append(f"No subject x mass x controller is sensitive to the start: every sd over the starts is within "
                  f"{100 * frac:g} % of its mean.")
+    L.append("")
+    return L
+
+
+GROUP_NAMES = {"trained": "training subjects", "heldout": "held-out"}
+
+
+def smoothness_row(sm: Mapping[str, Any]) -> str:
+    """The method table's row of ``smoothness_perturbed``: in how many subjects of each group the policy's (and PD +
+    feedforward's) torque-rate RMS, as a mean over the perturbed starts, is below plain PD's."""
+    groups = sm.get("groups") or {}
+    starts = next((g.get("starts") for g in groups.values() if g.get("starts")), None)
+    cells = []
+    for ctrl in ("policy", "pd_ff"):
+        cells.append(", ".join(f"{g.get(f'{ctrl}_below_pd')} of {g.get('subjects')} {GROUP_NAMES.get(name, name)}"
+                               for name, g in groups.items()))
+    return (f"| torque-rate RMS over {starts} perturbed starts at ×1 mass: subjects whose mean is below PD's | every subject | "
+            f"{cells[0]} | (baseline; PD + ff: {cells[1]}) |")
+
+
+def smoothness_section(sm: Mapping[str, Any]) -> list[str]:
+    """The report's "Smoothness over perturbed starts" section from ``smoothness_perturbed``."""
+    L = ["## Smoothness over perturbed starts (torque-rate RMS at the nominal mass)", ""]
+    L.append("The torque-rate RMS (N·m/s, all actuated joints, over the kept cycles) of each subject at ×1 mass from the "
+             "perturbed starts above (training subjects) and, in rollouts of their own, from the same starts for the "
+             "held-out subjects: mean ± sd over the starts, then each start. The per-subject table above uses one start "
+             "(phase 0, no noise); where the starts spread more than the controllers differ, that one start can fall on "
+             "either side of PD, and the mean over starts is the comparison to read.")
+    L.append("")
+    L.append("| subject | trained on | policy | PD | PD + ff | policy vs PD (mean) | per start: policy / PD |")
+    L.append("|---|---|---|---|---|---|---|")
+
+    def ms(e):
+        e = e or {}
+        return "–" if e.get("mean") is None else f"{e['mean']:.1f} ± {fmt_num(e.get('sd'), 1)}"
+
+    for sid, row in (sm.get("subjects") or {}).items():
+        pol, pd = row.get("policy") or {}, row.get("pd") or {}
+        per = " · ".join(f"{fmt_num(a, 0)} / {fmt_num(b, 0)}" for a, b in zip(pol.get("per_start") or [], pd.get("per_start") or []))
+        mark = "" if row.get("policy_below_pd") is not False else " (rougher)"
+        L.append(f"| {sid} | {'yes' if row.get('group') == 'trained' else '**no**'} | {ms(pol)} | {ms(pd)} | {ms(row.get('pd_ff'))} | "
+                 f"{fmt_pct(row.get('policy_reduction_vs_pd_pct'))}{mark} | {per} |")
+    L.append("")
+    L.append("policy vs PD = 100 · (1 − policy / PD) of the means: positive means the policy's torque changes more slowly.")
     L.append("")
     return L
 

@@ -257,7 +257,7 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
     ``per_start[(subject_id, mass_scale, controller)]``: the ``metrics.walker_metrics`` of each start, in the
     order of ``seeds``. Per (subject, controller, scale) and joint (hip, knee): the per-start mean per-cycle RMSE
     (None: no stable cycle), its mean and sample sd (ddof 1; 0 for one value) over the starts with stable
-    cycles, the starts that fell and those without stable cycles, the change in % of the mean against the
+    cycles, the same of the torque-rate RMS (``torque_rate_rms_*``, N*m/s, all actuated joints), the starts that fell and those without stable cycles, the change in % of the mean against the
     mean at scale 1.0 (the change of the means, not the mean of per-start changes), and whether the sd exceeds
     ``sensitive_sd_frac`` of the mean (the gait depends on the start). ``worst_change_pct_within_5pct``: the
     largest change at the ±5 % scales over the subjects, per controller."""
@@ -282,6 +282,12 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
                 mean, sd = ok[0], 0.0
             e["rmse_mean_rad"][j] = None if mean is None else float(mean)
             e["rmse_sd_rad"][j] = None if sd is None else float(sd)
+        rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]  # N*m/s; None: no stable cycle
+        e["torque_rate_rms_per_start"] = [None if r is None else float(r) for r in rates]
+        ok = np.asarray([r for r in rates if r is not None], np.float64)
+        mean, sd = M.mean_sd(ok) if ok.size else (None, None)
+        e["torque_rate_rms_mean"] = None if mean is None else float(mean)
+        e["torque_rate_rms_sd"] = None if sd is None else float(sd)
         e["falls"] = sum(1 for m in ms if m.get("fell"))
         e["no_cycles"] = sum(1 for m in ms if not (m.get("cycles") or {}).get("kept"))
         e["sensitive"] = {j: bool(e["rmse_mean_rad"][j] is not None and e["rmse_mean_rad"][j] > 0
@@ -315,3 +321,36 @@ def _rmse_pair(m: dict | None, joint: str):
     r = (m or {}).get("rmse_rad") or {}
     v = r.get(joint)
     return None if v is None else v[0]
+
+
+def smoothness_over_starts(groups: Sequence[tuple[str, dict[str, Any] | None]]) -> dict[str, Any]:
+    """The torque-rate RMS at the nominal mass over perturbed starts, per subject and controller (pure).
+
+    ``groups``: (name, ``perturbed_robustness`` output or None) pairs, e.g. ("trained", ...), ("heldout", ...).
+    Per subject: each controller's mean, sd and per-start values over the starts at scale 1.0, and whether the
+    policy's and PD + feedforward's means are below plain PD's (None where a mean is missing), with the policy's
+    reduction against PD in % (positive: smoother). Per group: the number of subjects and of those below PD. One
+    deterministic start can fall either side of PD where the starts spread more than the controllers differ
+    (2014015 on the rig: PD 741-813 N*m/s over 4 starts); the mean over starts is the sharper comparison."""
+    out: dict[str, Any] = {"subjects": {}, "groups": {}}
+    for name, rp in groups:
+        if not rp or not rp.get("subjects"):
+            continue
+        g = {"subjects": 0, "policy_below_pd": 0, "pd_ff_below_pd": 0, "starts": rp.get("starts")}
+        for sid, by_ctrl in rp["subjects"].items():
+            row: dict[str, Any] = {"group": name}
+            for ctrl, by_scale in by_ctrl.items():
+                e = by_scale.get(str(float(NOMINAL))) or {}
+                row[ctrl] = {"mean": e.get("torque_rate_rms_mean"), "sd": e.get("torque_rate_rms_sd"),
+                             "per_start": e.get("torque_rate_rms_per_start")}
+            pd = (row.get("pd") or {}).get("mean")
+            for ctrl in ("policy", "pd_ff"):
+                mine = (row.get(ctrl) or {}).get("mean")
+                below = None if mine is None or pd is None else bool(mine < pd)
+                row[f"{ctrl}_below_pd"] = below
+                g[f"{ctrl}_below_pd"] += int(bool(below))
+            row["policy_reduction_vs_pd_pct"] = M.reduction_pct((row.get("policy") or {}).get("mean"), pd)
+            g["subjects"] += 1
+            out["subjects"][sid] = row
+        out["groups"][name] = g
+    return out

@@ -12,18 +12,20 @@ from gait_mjx.cli import main
 from gait_mjx.envs.synthetic import synthetic_reference
 from gait_mjx.envs.walker_env import default_env_config
 from gait_mjx.evaluation import evaluate as E
-from gait_mjx.evaluation.plan import EvaluationError, eval_plan, perturbed_plan
+from gait_mjx.evaluation.plan import EvaluationError, eval_plan, heldout_perturbed_plan, perturbed_plan
 from gait_mjx.evaluation.report import markdown
-from gait_mjx.evaluation.results import perturbed_robustness
+from gait_mjx.evaluation.results import perturbed_robustness, smoothness_over_starts
 from gait_mjx.evaluation.rollouts import Rollout
 from tests.evaluation.walks import DT, synthetic_walk
 
 
-def _m(hip, knee=None, fell=False):
-    """The part of walker_metrics the aggregation reads: per-cycle RMSE [mean, sd over cycles] (None: no cycle)."""
+def _m(hip, knee=None, fell=False, rate=None):
+    """The part of walker_metrics the aggregation reads: per-cycle RMSE [mean, sd over cycles] (None: no cycle),
+    the torque-rate RMS (N*m/s, all joints)."""
     knee = hip if knee is None else knee
     return {"rmse_rad": {"hip": None if hip is None else [hip, 0.001], "knee": None if knee is None else [knee, 0.002]},
-            "fell": fell, "cycles": {"kept": 0 if hip is None else 10}}
+            "fell": fell, "cycles": {"kept": 0 if hip is None else 10},
+            "torque_rate_rms": {"all": None if hip is None else rate}}
 
 
 def test_mean_sd_counts_and_the_change_is_that_of_the_means():
@@ -81,6 +83,38 @@ def test_starts_without_cycles_have_no_numbers():
     assert r["worst_change_pct_within_5pct"]["pd"] == {}
 
 
+def test_torque_rate_over_starts_and_the_smoothness_summary():
+    ps = {
+        ("a", 1.0, "policy"): [_m(0.01, rate=700.0), _m(0.01, rate=740.0)],  # mean 720
+        ("a", 1.0, "pd"): [_m(0.03, rate=760.0), _m(0.03, rate=800.0)],  # 780: the policy 7.7 % smoother
+        ("a", 1.0, "pd_ff"): [_m(0.01, rate=790.0), _m(None, fell=True)],  # one start without cycles: 790 alone
+        ("a", 1.05, "policy"): [_m(0.01, rate=1.0), _m(0.01, rate=1.0)],  # not the nominal mass: not in the summary
+        ("a", 1.05, "pd"): [_m(0.01, rate=9.0), _m(0.01, rate=9.0)],
+    }
+    r = perturbed_robustness(ps, (1.0, 1.05), (1, 2))
+    e = r["subjects"]["a"]["policy"]["1.0"]
+    assert e["torque_rate_rms_per_start"] == [700.0, 740.0]
+    assert e["torque_rate_rms_mean"] == pytest.approx(720.0) and e["torque_rate_rms_sd"] == pytest.approx(np.std([700, 740], ddof=1))
+    ff = r["subjects"]["a"]["pd_ff"]["1.0"]
+    assert ff["torque_rate_rms_per_start"] == [790.0, None] and ff["torque_rate_rms_mean"] == 790.0 and ff["torque_rate_rms_sd"] == 0.0
+    h = perturbed_robustness({("h", 1.0, c): [_m(0.01, rate=x), _m(0.01, rate=x + 10)] for c, x in
+                              (("policy", 600.0), ("pd", 560.0), ("pd_ff", 550.0))}, (1.0,), (1, 2))
+    sm = smoothness_over_starts([("trained", r), ("heldout", h), ("none", None)])
+    assert list(sm["subjects"]) == ["a", "h"] and list(sm["groups"]) == ["trained", "heldout"]
+    a = sm["subjects"]["a"]
+    assert a["group"] == "trained" and a["policy"]["mean"] == pytest.approx(720.0) and a["pd"]["per_start"] == [760.0, 800.0]
+    assert a["policy_below_pd"] is True and a["pd_ff_below_pd"] is False
+    assert a["policy_reduction_vs_pd_pct"] == pytest.approx(100 * (1 - 720 / 780))
+    hh = sm["subjects"]["h"]
+    assert hh["policy_below_pd"] is False and hh["pd_ff_below_pd"] is True and hh["policy_reduction_vs_pd_pct"] < 0
+    assert sm["groups"]["trained"] == {"subjects": 1, "policy_below_pd": 1, "pd_ff_below_pd": 0, "starts": 2}
+    assert sm["groups"]["heldout"] == {"subjects": 1, "policy_below_pd": 0, "pd_ff_below_pd": 1, "starts": 2}
+    # no numbers: neither below nor above
+    none = smoothness_over_starts([("trained", perturbed_robustness({("a", 1.0, c): [_m(None)] for c in ("policy", "pd")}, (1.0,), (1,)))])
+    assert none["subjects"]["a"]["policy_below_pd"] is None and none["groups"]["trained"]["policy_below_pd"] == 0
+    json.dumps(sm, allow_nan=False)
+
+
 # ------------------------------------------------------------------------------------------------
 # the plan
 
@@ -99,6 +133,18 @@ def test_perturbed_plan_of_an_eval_plan():
         eval_plan([a], ["a"], perturbed_starts=-1)
 
 
+def test_heldout_perturbed_plan_of_an_eval_plan():
+    a, h = synthetic_reference("a"), synthetic_reference("h", stride_time_s=1.0)
+    plan = eval_plan([a, h], ["a"], mass_scales=(0.95, 1.05), n_steps=40, perturbed_starts=3)
+    p = heldout_perturbed_plan(plan)
+    assert [s.subject_id for s in p.subjects] == ["h"] and p.nominal_only == frozenset()  # the held-out one alone
+    assert p.mass_scales == (1.0,) and p.seeds == (1, 2, 3) and p.reset == "training" and not p.record_qpos
+    assert p.n_steps == 40 and p.cycles == plan.cycles and p.share_equal == plan.share_equal and p.perturbed_starts == 0
+    assert heldout_perturbed_plan(dataclasses.replace(plan, perturbed_starts=0)) is None
+    assert heldout_perturbed_plan(eval_plan([a, h], [], perturbed_starts=3)) is None  # no held-out subject
+    assert heldout_perturbed_plan(eval_plan([a, h], ["a"], mass_scales=(1.0,), perturbed_starts=2)).seeds == (1, 2)
+
+
 def test_bad_perturbed_starts_flag_is_one_line_naming_it(tmp_path, capsys):
     assert main(["eval", "--run-dir", str(tmp_path / "missing"), "--perturbed-starts", "-1"]) == 2
     err = capsys.readouterr().err
@@ -111,6 +157,10 @@ def test_bad_perturbed_starts_flag_is_one_line_naming_it(tmp_path, capsys):
 
 
 BUMP = {0.95: 1.04, 1.0: 1.0, 1.05: 1.06}
+
+
+# the policy's torque swings less than PD's on the trained subject (smoother), more on the held-out one
+TORQUE_AMP = {("policy", "a"): 27.0, ("policy", "h"): 33.0}
 
 
 def _amp(ctrl, k, seed, reset):
@@ -130,7 +180,8 @@ def _fake_run_plan(calls):
                             continue
                         slots.append({"subject_id": s.subject_id, "subject_index": si, "mass_scale": k, "controller": ctrl,
                                       "gains_index": 0, "seed": seed, "combination": len(slots)})
-                        sigs.append(synthetic_walk(s, _amp(ctrl, k, seed, plan.reset), 0.0 if ctrl == "policy" else 0.02))
+                        sigs.append(synthetic_walk(s, _amp(ctrl, k, seed, plan.reset), 0.0 if ctrl == "policy" else 0.02,
+                                                   torque_amp=TORQUE_AMP.get((ctrl, s.subject_id), 30.0)))
         env = types.SimpleNamespace(combination_sys=lambda c: types.SimpleNamespace(height_coeffs=None),
                                     mj_models=[None] * len(slots), uses_feedforward=True,
                                     feedforward_coeffs={s.subject_id: np.full((4, 9), 1.5) for s in plan.subjects},
@@ -141,12 +192,12 @@ def _fake_run_plan(calls):
 
 
 def _without_perturbed(text):
-    """The report without the perturbed starts' section and top-table row."""
+    """The report without the perturbed starts' sections and top-table rows."""
     out, skip = [], False
     for line in text.splitlines(keepends=True):
         if line.startswith("## "):
-            skip = line.startswith("## Robustness over perturbed starts")
-        if skip or line.startswith("| RMSE change under ±5 % link mass over"):
+            skip = line.startswith(("## Robustness over perturbed starts", "## Smoothness over perturbed starts"))
+        if skip or line.startswith(("| RMSE change under ±5 % link mass over", "| torque-rate RMS over")):
             continue
         out.append(line)
     return "".join(out)
@@ -177,7 +228,7 @@ def test_no_perturbed_starts_no_key_no_section(evaluated):
 
 def test_perturbed_starts_run_after_the_main_rollouts_with_their_feedforward(evaluated):
     res, calls, text, doc = evaluated[2]
-    assert len(calls) == 2
+    assert len(calls) == 3  # main, the training subjects' perturbed starts, the held-out ones'
     p, ff, adapt = calls[1]
     assert [s.subject_id for s in p.subjects] == ["a"] and p.seeds == (1, 2) and p.reset == "training"
     assert set(ff) == {"a", "h"} and np.all(ff["a"] == 1.5)  # the main rollouts' envs' feedforward, not learnt again
@@ -201,6 +252,34 @@ def test_perturbed_starts_run_after_the_main_rollouts_with_their_feedforward(eva
         assert doc[key] == doc0[key], key
     assert _without_perturbed(text) == text0
     assert text != text0
+
+
+
+def test_heldout_perturbed_starts_and_the_smoothness_over_starts(evaluated):
+    res, calls, text, doc = evaluated[2]
+    p, ff, adapt = calls[2]
+    assert [s.subject_id for s in p.subjects] == ["h"] and p.mass_scales == (1.0,) and p.seeds == (1, 2) and p.reset == "training"
+    assert set(ff) == {"a", "h"} and adapt == {"a": True, "h": False}  # the main rollouts' feedforward again
+    hp = doc["heldout_perturbed"]
+    assert set(hp["subjects"]) == {"h"} and set(hp["subjects"]["h"]["policy"]) == {"1.0"} and hp["seeds"] == [1, 2]
+    sm = doc["smoothness_perturbed"]
+    assert sm["groups"]["trained"] == {"subjects": 1, "policy_below_pd": 1, "pd_ff_below_pd": 0, "starts": 2}
+    assert sm["groups"]["heldout"] == {"subjects": 1, "policy_below_pd": 0, "pd_ff_below_pd": 0, "starts": 2}
+    a = sm["subjects"]["a"]
+    # a sine's rate scales with its amplitude: the policy's 27 against PD's 30, 10 % lower
+    assert a["policy_reduction_vs_pd_pct"] == pytest.approx(10.0, abs=0.5) and sm["subjects"]["h"]["policy_reduction_vs_pd_pct"] < 0
+    assert a["policy"]["per_start"] == doc["robustness_perturbed"]["subjects"]["a"]["policy"]["1.0"]["torque_rate_rms_per_start"]
+    row = [l for l in text.splitlines() if l.startswith("| torque-rate RMS over 2 perturbed starts")]
+    assert row == ["| torque-rate RMS over 2 perturbed starts at ×1 mass: subjects whose mean is below PD's | every subject | "
+                   "1 of 1 training subjects, 0 of 1 held-out | (baseline; PD + ff: 0 of 1 training subjects, 0 of 1 held-out) |"]
+    sec = text.split("## Smoothness over perturbed starts")[1].split("\n## ")[0]
+    lines = [l for l in sec.splitlines() if l.startswith("| a |") or l.startswith("| h |")]
+    assert len(lines) == 2 and lines[0].startswith("| a | yes | ") and lines[1].startswith("| h | **no** | ") and "(rougher)" in lines[1]
+    assert f"{a['policy_reduction_vs_pd_pct']:+.1f} %" in lines[0] and "(rougher)" not in lines[0]
+    # the section comes right after the training subjects' perturbed starts
+    heads = [l for l in text.splitlines() if l.startswith("## ")]
+    assert heads[heads.index("## Smoothness over perturbed starts (torque-rate RMS at the nominal mass)") - 1].startswith(
+        "## Robustness over perturbed starts")
 
 
 def test_report_section_row_and_sensitivity_line(evaluated):
