@@ -59,6 +59,8 @@ Termination (``state.done``; truncation at 10 s is brax's EpisodeWrapper's, kept
     - a non-finite position or velocity (observation and reward are then zeroed).
 
 state.info: ``phase`` (at the next step's start), ``prev_action``, ``torque`` (N*m, last physics step),
+``torque_mean`` (N*m, its mean over the control step's physics steps), ``torque_rate_sq_physics`` ((N*m/s)^2, the mean
+over the step of the squared physics-rate torque rate, ``physics_rate_sq``; the evaluation's samplings of smoothness),
 ``carriage_force`` (N, the treadmill's fore-aft hold on the pelvis after the step; 0 without it),
 ``q_ref``/``dq_ref`` [7] (JOINTS order, at ``phase``), ``subject_index``, ``mass_scale``, ``rng``; with the
 online adaptation on, ``ff_adapt`` [n_act, 2H+1] (N*m, the feedforward in force; the ILC's at reset); with
@@ -690,6 +692,8 @@ class WalkerEnv(Env):
             "phase": phase,
             "prev_action": prev_action,
             "torque": jnp.zeros(self._n_act, jnp.float32),
+            "torque_mean": jnp.zeros(self._n_act, jnp.float32),
+            "torque_rate_sq_physics": jnp.zeros(self._n_act, jnp.float32),
             "carriage_force": jnp.zeros((), jnp.float32),
             "q_ref": rs.q.astype(jnp.float32),
             "dq_ref": rs.dq.astype(jnp.float32),
@@ -774,7 +778,8 @@ class WalkerEnv(Env):
         metrics = {f"reward/{t}": jnp.where(ok, parts[t], 0.0).astype(jnp.float32) for t in R.TERMS}
         info = dict(state.info)
         info.update(
-            phase=phase, prev_action=action, torque=tau_last,
+            phase=phase, prev_action=action, torque=tau_last, torque_mean=jnp.mean(taus, axis=0),
+            torque_rate_sq_physics=physics_rate_sq(taus, state.info["torque"], self._phys_dt),
             carriage_force=jnp.asarray(self.carriage_force(sys, d.qpos, d.qvel, d.time), jnp.float32),
             q_ref=rs.q.astype(jnp.float32), dq_ref=rs.dq.astype(jnp.float32),
         )
@@ -783,6 +788,14 @@ class WalkerEnv(Env):
         if delayed:
             info.update(sensed=past_new)
         return state.replace(pipeline_state=d, obs=obs, reward=reward.astype(jnp.float32), done=done, metrics=metrics, info=info)
+
+
+def physics_rate_sq(taus: jax.Array, prev: jax.Array, dt: float) -> jax.Array:
+    """[n_act]: the mean over a control step of the squared torque rate at the physics rate ((N*m/s)^2): ``taus``
+    [substeps, n_act] the step's applied torques, ``prev`` [n_act] the previous step's last one (all zero on an
+    episode's first step, which then counts from its own first torque, as ``p_trate`` does)."""
+    prev = jnp.where(jnp.any(prev != 0.0), prev, taus[0])
+    return jnp.mean(jnp.square(jnp.diff(jnp.concatenate([prev[None], taus]), axis=0) / dt), axis=0)
 
 
 def walker_signals(env: WalkerEnv, state: State) -> dict[str, jax.Array]:
@@ -794,6 +807,8 @@ def walker_signals(env: WalkerEnv, state: State) -> dict[str, jax.Array]:
         "q_ref": state.info["q_ref"],
         "dq_ref": state.info["dq_ref"],
         "torque_nm": state.info["torque"],
+        "torque_mean_nm": state.info["torque_mean"],
+        "torque_rate_sq_physics": state.info["torque_rate_sq_physics"],
         "foot_contact": env._foot_contact(d),
         "hip_height_m": d.qpos[1],
         "ankle_heights_m": d.site_xpos[env.layout.ankle_sites, 2],

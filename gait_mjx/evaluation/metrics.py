@@ -10,7 +10,8 @@ Everything here works on plain arrays sampled at a fixed control period ``dt`` (
   ``keep_cycles`` (10, the method's protocol) are kept; a fall ends the usable record.
 * per-cycle RMSE of each tracked joint (rad and deg) -> mean +- sd over the kept cycles (sample sd, ddof=1),
   maximum absolute error, time after which the error stays below a threshold (0.1 rad, the method's),
-* torque minimum / maximum, RMS of the torque derivative (smoothness; finite differences over ``dt``),
+* torque minimum / maximum, RMS of the torque derivative (smoothness; finite differences over ``dt``; also of
+  the control step's mean torque and at the physics rate, ``torque_rate_by_sampling``, where the record has them),
   effort (mean over time of sum_i tau_i^2, the quantity Eq. 28 penalises), walking speed.
 
 Joint names follow ``gait_mjx.data.reference.JOINTS``; the tracked (actuated) joints are
@@ -125,6 +126,30 @@ def derivative_rms(x: np.ndarray, dt: float) -> np.ndarray:
     if x.shape[0] < 2:
         return np.zeros(x.shape[1:])
     return rmse(np.diff(x, axis=0) / dt, axis=0)
+
+
+# the torque-rate RMS (all actuated joints, over the kept cycles) of the applied torque sampled three ways
+SAMPLINGS = ("control_last", "control_mean", "physics")
+
+
+def torque_rate_by_sampling(signals: Mapping[str, np.ndarray], T: int, a0: int, b1: int, dt: float,
+                            control_last: float) -> dict[str, float | None]:
+    """The torque-rate RMS (N*m/s, all joints: the RMS over joints of each joint's RMS) of the steps ``a0..b1``,
+    three ways: ``control_last`` the evaluation's own (``torque_rate_rms.all``: the last physics step's torque of
+    each control step, differenced at the control rate), ``control_mean`` the same of each control step's mean
+    torque (signal ``torque_mean_nm``: the 100 Hz signal without the aliasing of what changes within a step), and
+    ``physics`` at the physics rate (signal ``torque_rate_sq_physics``, each control step's mean squared rate over
+    its physics steps: everything, a physics-rate oscillation included). None where the signal is absent. Where the
+    torque oscillates faster than half the control rate, ``control_last`` aliases it and depends on where the samples
+    fall (docs/evaluation.md, "Torque rate by sampling")."""
+    out: dict[str, float | None] = {"control_last": control_last, "control_mean": None, "physics": None}
+    if "torque_mean_nm" in signals:
+        m = np.asarray(signals["torque_mean_nm"], dtype=np.float64).reshape(T, -1)[a0:b1]
+        out["control_mean"] = float(np.sqrt(np.mean(derivative_rms(m, dt) ** 2)))
+    if "torque_rate_sq_physics" in signals:  # the steps whose rates the control-rate differences of a0..b1 span
+        sq = np.asarray(signals["torque_rate_sq_physics"], dtype=np.float64).reshape(T, -1)[a0 + 1:b1]
+        out["physics"] = float(np.sqrt(np.mean(np.mean(sq, axis=0)))) if sq.size else None
+    return out
 
 
 def effort(torque: np.ndarray) -> float:
@@ -320,6 +345,7 @@ def walker_metrics(
             if idx:
                 out["torque_rate_rms"][g] = float(np.mean(rate[idx]))
         out["torque_rate_rms"]["all"] = float(np.sqrt(np.mean(rate**2)))
+        out["torque_rate_by_sampling"] = torque_rate_by_sampling(signals, T, a0, b1, dt, out["torque_rate_rms"]["all"])
         out["effort_nm2"] = effort(win_tau)
         # share of samples inside the method's torque ranges
         within = {}
@@ -344,6 +370,7 @@ def walker_metrics(
         out["max_error_rad"] = {k: None for k in keys}
         out["torque_range_nm"] = {k: None for k in names + tuple(LEG_GROUPS)}
         out["torque_rate_rms"] = {k: None for k in names + tuple(LEG_GROUPS) + ("all",)}
+        out["torque_rate_by_sampling"] = {k: None for k in SAMPLINGS}
         out["effort_nm2"] = None
         out["speed_mps"] = None
         out["stride_time_s"] = None

@@ -215,6 +215,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("Reduction = 100 · (1 − policy / PD): positive means the policy's value is lower.")
     L.append("")
+    L.extend(sampling_section(subj))
     # ---- whole usable record (comparable when walkers fall before the stable cycles)
     L.append("## Whole record (from the start to the end or the fall, transient included)")
     L.append("")
@@ -398,6 +399,45 @@ def perturbed_section(rp: Mapping[str, Any]) -> list[str]:
     else:
         L.append(f"No subject x mass x controller is sensitive to the start: every sd over the starts is within "
                  f"{100 * frac:g} % of its mean.")
+    L.append("")
+    return L
+
+
+SAMPLING_NAMES = {"control_last": "100 Hz, last physics step (the tables')", "control_mean": "100 Hz, control-step mean",
+                  "physics": "500 Hz, every physics step"}
+
+
+def sampling_section(subj: Mapping[str, Any]) -> list[str]:
+    """The report's "Torque rate by sampling" section: each subject's torque-rate RMS at the nominal mass sampled
+    three ways (``torque_rate_by_sampling``), policy / PD / PD + ff, and per sampling in how many subjects the
+    policy's is below PD's. Empty when no walker has the extra samplings (an older metrics file)."""
+    rows, below = [], {k: [0, 0] for k in SAMPLING_NAMES}
+    for sid, s in subj.items():
+        by = {c: ((s.get(c) or {}).get("torque_rate_by_sampling") or {}) for c in ("policy", "pd", "pd_ff")}
+        if not any(by[c].get("physics") is not None for c in by):
+            continue
+        cells = []
+        for k in SAMPLING_NAMES:
+            vals = [by[c].get(k) for c in ("policy", "pd", "pd_ff")]
+            cells.append(" / ".join(fmt_num(v, 0) for v in vals))
+            if vals[0] is not None and vals[1] is not None:
+                below[k][1] += 1
+                below[k][0] += int(vals[0] < vals[1])
+        rows.append(f"| {sid} | {'yes' if s.get('trained_on') else '**no**'} | " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    L = ["## Torque rate by sampling (N·m/s, nominal mass: policy / PD / PD + ff)", ""]
+    L.append("The torque-rate RMS of the tables above differences the last physics step's torque of each control step at "
+             "the control rate. The PD law runs at the physics rate, so the applied torque also changes within a control "
+             "step; an oscillation faster than half the control rate is aliased there (and its value depends on where the "
+             "samples fall). Beside it: the same of each control step's mean torque, and the rate at the physics rate "
+             "itself (everything the motor is asked to do).")
+    L.append("")
+    L.append("| subject | trained on | " + " | ".join(SAMPLING_NAMES.values()) + " |")
+    L.append("|---|---|" + "---|" * len(SAMPLING_NAMES))
+    L.extend(rows)
+    L.append("")
+    L.append("Policy below PD: " + "; ".join(f"{SAMPLING_NAMES[k].split(' (')[0]} {b} of {n}" for k, (b, n) in below.items()) + ".")
     L.append("")
     return L
 

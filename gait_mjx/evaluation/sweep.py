@@ -48,6 +48,7 @@ def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[st
                 "max_error_rad": m.get("max_error_rad"),
                 "torque_range_nm": m.get("torque_range_nm"),
                 "torque_rate_rms": (m.get("torque_rate_rms") or {}).get("all"),
+                "torque_rate_by_sampling": m.get("torque_rate_by_sampling"),
                 "effort_nm2": m.get("effort_nm2"),
                 "speed_mps": m.get("speed_mps"),
                 "walked_s": m["record"]["duration_s"],

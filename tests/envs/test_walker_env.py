@@ -9,7 +9,7 @@ from gait_mjx.data.reference import ReferenceError
 from gait_mjx.envs import rewards as R
 from gait_mjx.envs.synthetic import synthetic_reference
 from gait_mjx.envs.walker_env import (
-    EnvConfigError, WalkerEnv, default_env_config, walker_signals,
+    EnvConfigError, WalkerEnv, default_env_config, physics_rate_sq, walker_signals,
 )
 from gait_mjx.envs.walker_model import WalkerModelError
 
@@ -148,11 +148,23 @@ def test_walker_signals(single_env, single_fns):
     sig = walker_signals(single_env, s)
     shapes = {k: np.shape(v) for k, v in sig.items()}
     assert shapes == {
-        "q": (7,), "dq": (7,), "q_ref": (7,), "dq_ref": (7,), "torque_nm": (4,), "foot_contact": (2,),
+        "q": (7,), "dq": (7,), "q_ref": (7,), "dq_ref": (7,), "torque_nm": (4,), "torque_mean_nm": (4,),
+        "torque_rate_sq_physics": (4,), "foot_contact": (2,),
         "hip_height_m": (), "ankle_heights_m": (2,), "forward_velocity_mps": (), "carriage_force_n": (), "phase": (),
     }
     assert np.all(np.abs(np.asarray(sig["torque_nm"])) <= 80.0 + 1e-4)
+    assert np.all(np.abs(np.asarray(sig["torque_mean_nm"])) <= 80.0 + 1e-4) and np.all(np.asarray(sig["torque_rate_sq_physics"]) >= 0)
+    # the PD runs at the physics rate: the step's mean is not its last torque, and its torque changes within the step
+    assert not np.allclose(sig["torque_mean_nm"], sig["torque_nm"]) and float(np.max(sig["torque_rate_sq_physics"])) > 0
     assert float(sig["carriage_force_n"]) == 0.0  # no treadmill in the default env
+
+
+def test_physics_rate_sq_known_answer():
+    dt = 0.002
+    taus = jnp.asarray([[1.0, 0.0], [3.0, 0.0], [6.0, 4.0]])
+    np.testing.assert_allclose(physics_rate_sq(taus, jnp.asarray([2.0, 0.0]), dt), [(1 + 4 + 9) / 3 / dt**2, 16 / 3 / dt**2], rtol=1e-6)
+    # an episode's first step (the previous torque all zero): counts from its own first torque
+    np.testing.assert_allclose(physics_rate_sq(taus, jnp.zeros(2), dt), [(0 + 4 + 9) / 3 / dt**2, 16 / 3 / dt**2], rtol=1e-6)
 
 
 def test_bad_input_refused_before_compiling(subjects):

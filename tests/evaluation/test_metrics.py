@@ -184,3 +184,32 @@ def test_strikes_sooner_than_half_the_subjects_stride_are_not_new_cycles():
     paced = M.walker_metrics(w, 0.01, subject_stride_s=1.0)
     assert plain["cycles"]["found"] > 20  # 0.45 s apart: both touch-downs pass the fixed 0.4 s rule
     assert paced["cycles"]["found"] == 13 and paced["stride_time_s"][0] == pytest.approx(1.0, abs=0.011)
+
+
+def test_torque_rate_by_sampling_sees_what_the_last_physics_step_aliases():
+    """A 100 Hz buzz on smooth torques, simulated at 500 Hz and sampled at 100 Hz on the same phase of every control
+    step: the last physics step's torque does not see it, nor the control step's mean (one whole period per step);
+    the physics rate does, at its known finite-difference RMS."""
+    dt, sub = 0.01, 5
+    h = dt / sub
+    w = _walker()
+    T = w["torque_nm"].shape[0]
+    t = (np.arange(T * sub) - (sub - 1)) * h  # the last physics step of control step k at k * dt, as _walker samples
+    ph = 2 * np.pi * t
+    slow = np.stack([20 + 5 * np.sin(ph), 10 * np.cos(ph), 20 - 5 * np.sin(ph), -10 * np.cos(ph)], axis=1)
+    buzz = 2.0 * np.sin(2 * np.pi * 100.0 * t + 0.3)[:, None]  # N*m
+    taus = (slow + buzz).reshape(T, sub, 4)
+    np.testing.assert_allclose(taus[:, -1] - buzz.reshape(T, sub)[:, -1:], w["torque_nm"], atol=1e-9)
+    w = dict(w, torque_nm=w["torque_nm"], torque_mean_nm=taus.mean(axis=1))
+    prev = np.concatenate([taus[:1, :1], taus[:-1, -1:]], axis=0)  # the previous step's last torque (the first: its own first)
+    w["torque_rate_sq_physics"] = np.mean((np.diff(np.concatenate([prev, taus], axis=1), axis=1) / h) ** 2, axis=1)
+    m = M.walker_metrics(w, dt, subject_speed_mps=1.0)
+    by = m["torque_rate_by_sampling"]
+    base = M.walker_metrics(_walker(), dt, subject_speed_mps=1.0)["torque_rate_rms"]["all"]
+    assert by["control_last"] == m["torque_rate_rms"]["all"] == pytest.approx(base, rel=1e-9)  # the buzz is invisible there
+    assert by["control_mean"] == pytest.approx(base, rel=0.01)  # a whole period per step: its mean is 0 (the slow part's mean lags)
+    fast = 2.0 * 2 * math.sin(math.pi * 100.0 * h) / h / math.sqrt(2)  # finite differences of a sine at step h, RMS
+    assert by["physics"] == pytest.approx(math.sqrt(base ** 2 + fast ** 2), rel=0.02) and by["physics"] > 10 * base
+    # without the extra signals: only the tables' sampling
+    assert M.walker_metrics(_walker(), dt, subject_speed_mps=1.0)["torque_rate_by_sampling"] == {
+        "control_last": base, "control_mean": None, "physics": None}

@@ -134,3 +134,24 @@ def test_the_report_states_the_motors_beside_the_methods_torque_ranges(results, 
     assert "Motors: hip ±120 N·m, knee ±80 N·m. The method reports torques within hip 0 .. 50 and knee -10 .. 60 N·m" in text
     md, _ = write_report({**results, "control": {"kp_hip": 4800.0}}, tmp_path / "no_limits")
     assert "Motors:" not in md.read_text()
+
+
+def test_sampling_section_rows_and_counts():
+    from gait_mjx.evaluation.report import sampling_section
+
+    def m(last, mean, phys):
+        return {"torque_rate_by_sampling": {"control_last": last, "control_mean": mean, "physics": phys}}
+
+    subj = {
+        "a": {"trained_on": True, "policy": m(820.0, 508.0, 1873.0), "pd": m(780.0, 567.0, 1793.0), "pd_ff": m(760.0, 511.0, 1893.0)},
+        "b": {"trained_on": False, "policy": m(600.0, 590.0, 650.0), "pd": m(560.0, 600.0, 640.0)},
+        "old": {"trained_on": True, "policy": {"torque_rate_rms": {"all": 1.0}}, "pd": {}},  # an older file: no row
+    }
+    L = sampling_section(subj)
+    assert L[0] == "## Torque rate by sampling (N·m/s, nominal mass: policy / PD / PD + ff)"
+    rows = [l for l in L if l.startswith("| a |") or l.startswith("| b |") or l.startswith("| old |")]
+    assert rows == ["| a | yes | 820 / 780 / 760 | 508 / 567 / 511 | 1873 / 1793 / 1893 |",
+                    "| b | **no** | 600 / 560 / – | 590 / 600 / – | 650 / 640 / – |"]
+    assert L[-2] == ("Policy below PD: 100 Hz, last physics step 0 of 2; 100 Hz, control-step mean 2 of 2; "
+                     "500 Hz, every physics step 0 of 2.")
+    assert sampling_section({"old": subj["old"]}) == []
