@@ -454,8 +454,9 @@ def smoothness_row(sm: Mapping[str, Any]) -> str:
     for ctrl in ("policy", "pd_ff"):
         cells.append(", ".join(f"{g.get(f'{ctrl}_below_pd')} of {g.get('subjects')} {GROUP_NAMES.get(name, name)}"
                                for name, g in groups.items()))
+    spread = sum(int(g.get("policy_vs_pd_within_spread") or 0) for g in groups.values())
     return (f"| torque-rate RMS over {starts} perturbed starts at ×1 mass: subjects whose mean is below PD's | every subject | "
-            f"{cells[0]} | (baseline; PD + ff: {cells[1]}) |")
+            f"{cells[0]} ({spread} within the spread of the starts) | (baseline; PD + ff: {cells[1]}) |")
 
 
 def smoothness_section(sm: Mapping[str, Any]) -> list[str]:
@@ -478,10 +479,13 @@ def smoothness_section(sm: Mapping[str, Any]) -> list[str]:
         pol, pd = row.get("policy") or {}, row.get("pd") or {}
         per = " · ".join(f"{fmt_num(a, 0)} / {fmt_num(b, 0)}" for a, b in zip(pol.get("per_start") or [], pd.get("per_start") or []))
         mark = "" if row.get("policy_below_pd") is not False else " (rougher)"
+        if row.get("policy_vs_pd_within_spread"):
+            mark += " (within the spread)"
         L.append(f"| {sid} | {'yes' if row.get('group') == 'trained' else '**no**'} | {ms(pol)} | {ms(pd)} | {ms(row.get('pd_ff'))} | "
                  f"{fmt_pct(row.get('policy_reduction_vs_pd_pct'))}{mark} | {per} |")
     L.append("")
-    L.append("policy vs PD = 100 · (1 − policy / PD) of the means: positive means the policy's torque changes more slowly.")
+    L.append("policy vs PD = 100 · (1 − policy / PD) of the means: positive means the policy's torque changes more slowly; "
+             "\"within the spread\": the means differ by less than the larger sd over the starts.")
     L.append("")
     return L
 

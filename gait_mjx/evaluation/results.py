@@ -257,8 +257,8 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
     ``per_start[(subject_id, mass_scale, controller)]``: the ``metrics.walker_metrics`` of each start, in the
     order of ``seeds``. Per (subject, controller, scale) and joint (hip, knee): the per-start mean per-cycle RMSE
     (None: no stable cycle), its mean and sample sd (ddof 1; 0 for one value) over the starts with stable
-    cycles, the same of the torque-rate RMS (``torque_rate_rms_*``, N*m/s, all actuated joints), the starts that fell and those without stable cycles, the change in % of the mean against the
-    mean at scale 1.0 (the change of the means, not the mean of per-start changes), and whether the sd exceeds
+    cycles, the same of the torque-rate RMS (``torque_rate_rms_*``, N*m/s, all actuated joints), the starts that
+    fell and those without stable cycles, the change in % of the mean against the mean at scale 1.0 (the change of the means, not the mean of per-start changes), and whether the sd exceeds
     ``sensitive_sd_frac`` of the mean (the gait depends on the start). ``worst_change_pct_within_5pct``: the
     largest change at the ±5 % scales over the subjects, per controller."""
     joints = ("hip", "knee")
@@ -329,14 +329,16 @@ def smoothness_over_starts(groups: Sequence[tuple[str, dict[str, Any] | None]]) 
     ``groups``: (name, ``perturbed_robustness`` output or None) pairs, e.g. ("trained", ...), ("heldout", ...).
     Per subject: each controller's mean, sd and per-start values over the starts at scale 1.0, and whether the
     policy's and PD + feedforward's means are below plain PD's (None where a mean is missing), with the policy's
-    reduction against PD in % (positive: smoother). Per group: the number of subjects and of those below PD. One
-    deterministic start can fall either side of PD where the starts spread more than the controllers differ
-    (2014015 on the rig: PD 741-813 N*m/s over 4 starts); the mean over starts is the sharper comparison."""
+    reduction against PD in % (positive: smoother) and ``policy_vs_pd_within_spread``: the two means differ by less
+    than the larger of their sds over the starts (the starts cannot tell them apart; None without both). Per group:
+    the number of subjects, of those below PD, and of those within the spread. One deterministic start can fall on
+    either side of PD where the starts spread more than the controllers differ (2014015 on the rig: PD 741-813 N*m/s
+    over 4 starts, the sampling's aliasing of a physics-rate buzz, docs/evaluation.md)."""
     out: dict[str, Any] = {"subjects": {}, "groups": {}}
     for name, rp in groups:
         if not rp or not rp.get("subjects"):
             continue
-        g = {"subjects": 0, "policy_below_pd": 0, "pd_ff_below_pd": 0, "starts": rp.get("starts")}
+        g = {"subjects": 0, "policy_below_pd": 0, "pd_ff_below_pd": 0, "policy_vs_pd_within_spread": 0, "starts": rp.get("starts")}
         for sid, by_ctrl in rp["subjects"].items():
             row: dict[str, Any] = {"group": name}
             for ctrl, by_scale in by_ctrl.items():
@@ -350,6 +352,11 @@ def smoothness_over_starts(groups: Sequence[tuple[str, dict[str, Any] | None]]) 
                 row[f"{ctrl}_below_pd"] = below
                 g[f"{ctrl}_below_pd"] += int(bool(below))
             row["policy_reduction_vs_pd_pct"] = M.reduction_pct((row.get("policy") or {}).get("mean"), pd)
+            pol = row.get("policy") or {}
+            sds = [x for x in (pol.get("sd"), (row.get("pd") or {}).get("sd")) if x is not None]
+            within = None if pol.get("mean") is None or pd is None or not sds else bool(abs(pol["mean"] - pd) < max(sds))
+            row["policy_vs_pd_within_spread"] = within
+            g["policy_vs_pd_within_spread"] += int(bool(within))
             g["subjects"] += 1
             out["subjects"][sid] = row
         out["groups"][name] = g

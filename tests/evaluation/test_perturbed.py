@@ -107,11 +107,19 @@ def test_torque_rate_over_starts_and_the_smoothness_summary():
     assert a["policy_reduction_vs_pd_pct"] == pytest.approx(100 * (1 - 720 / 780))
     hh = sm["subjects"]["h"]
     assert hh["policy_below_pd"] is False and hh["pd_ff_below_pd"] is True and hh["policy_reduction_vs_pd_pct"] < 0
-    assert sm["groups"]["trained"] == {"subjects": 1, "policy_below_pd": 1, "pd_ff_below_pd": 0, "starts": 2}
-    assert sm["groups"]["heldout"] == {"subjects": 1, "policy_below_pd": 0, "pd_ff_below_pd": 1, "starts": 2}
+    # a: 720 +- 28 against 780 +- 28, 60 apart: outside; h: 605 +- 7 against 565 +- 7: outside
+    assert a["policy_vs_pd_within_spread"] is False and hh["policy_vs_pd_within_spread"] is False
+    assert sm["groups"]["trained"] == {"subjects": 1, "policy_below_pd": 1, "pd_ff_below_pd": 0, "policy_vs_pd_within_spread": 0, "starts": 2}
+    assert sm["groups"]["heldout"] == {"subjects": 1, "policy_below_pd": 0, "pd_ff_below_pd": 1, "policy_vs_pd_within_spread": 0, "starts": 2}
+    close = smoothness_over_starts([("trained", perturbed_robustness(
+        {("a", 1.0, "policy"): [_m(0.01, rate=760.0), _m(0.01, rate=806.0)], ("a", 1.0, "pd"): [_m(0.01, rate=741.0), _m(0.01, rate=797.0)]},
+        (1.0,), (1, 2)))])  # 783 against 769, sds 33 / 40: within
+    assert close["subjects"]["a"]["policy_below_pd"] is False and close["subjects"]["a"]["policy_vs_pd_within_spread"] is True
+    assert close["groups"]["trained"]["policy_vs_pd_within_spread"] == 1
     # no numbers: neither below nor above
     none = smoothness_over_starts([("trained", perturbed_robustness({("a", 1.0, c): [_m(None)] for c in ("policy", "pd")}, (1.0,), (1,)))])
     assert none["subjects"]["a"]["policy_below_pd"] is None and none["groups"]["trained"]["policy_below_pd"] == 0
+    assert none["subjects"]["a"]["policy_vs_pd_within_spread"] is None
     json.dumps(sm, allow_nan=False)
 
 
@@ -263,15 +271,16 @@ def test_heldout_perturbed_starts_and_the_smoothness_over_starts(evaluated):
     hp = doc["heldout_perturbed"]
     assert set(hp["subjects"]) == {"h"} and set(hp["subjects"]["h"]["policy"]) == {"1.0"} and hp["seeds"] == [1, 2]
     sm = doc["smoothness_perturbed"]
-    assert sm["groups"]["trained"] == {"subjects": 1, "policy_below_pd": 1, "pd_ff_below_pd": 0, "starts": 2}
-    assert sm["groups"]["heldout"] == {"subjects": 1, "policy_below_pd": 0, "pd_ff_below_pd": 0, "starts": 2}
+    assert sm["groups"]["trained"] == {"subjects": 1, "policy_below_pd": 1, "pd_ff_below_pd": 0, "policy_vs_pd_within_spread": 0, "starts": 2}
+    assert sm["groups"]["heldout"] == {"subjects": 1, "policy_below_pd": 0, "pd_ff_below_pd": 0, "policy_vs_pd_within_spread": 0, "starts": 2}
     a = sm["subjects"]["a"]
     # a sine's rate scales with its amplitude: the policy's 27 against PD's 30, 10 % lower
     assert a["policy_reduction_vs_pd_pct"] == pytest.approx(10.0, abs=0.5) and sm["subjects"]["h"]["policy_reduction_vs_pd_pct"] < 0
     assert a["policy"]["per_start"] == doc["robustness_perturbed"]["subjects"]["a"]["policy"]["1.0"]["torque_rate_rms_per_start"]
     row = [l for l in text.splitlines() if l.startswith("| torque-rate RMS over 2 perturbed starts")]
     assert row == ["| torque-rate RMS over 2 perturbed starts at ×1 mass: subjects whose mean is below PD's | every subject | "
-                   "1 of 1 training subjects, 0 of 1 held-out | (baseline; PD + ff: 0 of 1 training subjects, 0 of 1 held-out) |"]
+                   "1 of 1 training subjects, 0 of 1 held-out (0 within the spread of the starts) | "
+                   "(baseline; PD + ff: 0 of 1 training subjects, 0 of 1 held-out) |"]
     sec = text.split("## Smoothness over perturbed starts")[1].split("\n## ")[0]
     lines = [l for l in sec.splitlines() if l.startswith("| a |") or l.startswith("| h |")]
     assert len(lines) == 2 and lines[0].startswith("| a | yes | ") and lines[1].startswith("| h | **no** | ") and "(rougher)" in lines[1]
