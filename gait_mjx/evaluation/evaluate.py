@@ -174,15 +174,15 @@ def evaluate(
     results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool, str))}
     results["rig"] = rig_summary(env_cfg)
     pplan, hplan = perturbed_plan(plan), heldout_perturbed_plan(plan)
+    ff, ff_adapt = feedforward_of(rollouts), feedforward_adapt_of(rollouts)  # the main rollouts', for the starts' too
     if pplan is not None:
-        results["robustness_perturbed"] = run_perturbed_starts(policy, pplan, feedforward_of(rollouts), log,
-                                                               feedforward_adapt_of(rollouts))
+        results["robustness_perturbed"] = run_perturbed_starts(policy, pplan, ff, log, ff_adapt)
     elif plan.perturbed_starts:
         log(f"eval: no perturbed starts of the training subjects "
             f"({'no subject runs at every mass scale' if len(scales) > 1 else 'only the nominal mass scale'})")
     if hplan is not None:
-        results["heldout_perturbed"] = run_perturbed_starts(policy, hplan, feedforward_of(rollouts), log,
-                                                            feedforward_adapt_of(rollouts), prefix="eval, held-out perturbed starts")
+        results["heldout_perturbed"] = run_perturbed_starts(policy, hplan, ff, log, ff_adapt,
+                                                            prefix="eval, held-out perturbed starts")
     if pplan is not None or hplan is not None:
         results["smoothness_perturbed"] = smoothness_over_starts(
             [("trained", results.get("robustness_perturbed")), ("heldout", results.get("heldout_perturbed"))])

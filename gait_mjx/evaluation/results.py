@@ -276,18 +276,10 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
         for j in joints:
             vals = [_rmse_pair(m, j) for m in ms]
             e["rmse_per_start_rad"][j] = vals
-            ok = np.asarray([v for v in vals if v is not None], np.float64)
-            mean, sd = M.mean_sd(ok) if ok.size else (None, None)
-            if ok.size and np.all(ok == ok[0]):  # identical starts: exactly their value and sd 0 (not rounding's 1e-18)
-                mean, sd = ok[0], 0.0
-            e["rmse_mean_rad"][j] = None if mean is None else float(mean)
-            e["rmse_sd_rad"][j] = None if sd is None else float(sd)
+            e["rmse_mean_rad"][j], e["rmse_sd_rad"][j] = _mean_sd_over_starts(vals)
         rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]  # N*m/s; None: no stable cycle
         e["torque_rate_rms_per_start"] = [None if r is None else float(r) for r in rates]
-        ok = np.asarray([r for r in rates if r is not None], np.float64)
-        mean, sd = M.mean_sd(ok) if ok.size else (None, None)
-        e["torque_rate_rms_mean"] = None if mean is None else float(mean)
-        e["torque_rate_rms_sd"] = None if sd is None else float(sd)
+        e["torque_rate_rms_mean"], e["torque_rate_rms_sd"] = _mean_sd_over_starts(rates)
         e["falls"] = sum(1 for m in ms if m.get("fell"))
         e["no_cycles"] = sum(1 for m in ms if not (m.get("cycles") or {}).get("kept"))
         e["sensitive"] = {j: bool(e["rmse_mean_rad"][j] is not None and e["rmse_mean_rad"][j] > 0
@@ -315,6 +307,18 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
     out["worst_change_pct_within_5pct"] = worst
     out["sensitive"] = sensitive
     return out
+
+
+def _mean_sd_over_starts(values: Sequence[float | None]) -> tuple[float | None, float | None]:
+    """Mean and sample sd of the starts' values that exist (None: none does); identical starts give exactly their
+    value and sd 0 (not rounding's 1e-18)."""
+    ok = np.asarray([v for v in values if v is not None], np.float64)
+    if not ok.size:
+        return None, None
+    if np.all(ok == ok[0]):
+        return float(ok[0]), 0.0
+    mean, sd = M.mean_sd(ok)
+    return float(mean), float(sd)
 
 
 def _rmse_pair(m: dict | None, joint: str):
