@@ -60,6 +60,9 @@ def register(subparsers) -> None:
                    help="default: policy pd (pd without --run-dir); pd_ff = PD + the feedforward of control.feedforward_iterations")
     s.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                    help="override an env config key, e.g. support.fraction=0.3 or control.knee_torque_limit_nm=120 (repeatable)")
+    s.add_argument("--chatter-bound", type=float, default=None, metavar="NMPS",
+                   help="the gain rule's chatter bound: a gain set of plain PD qualifies when every walker's torque-rate "
+                   "RMS at the physics rate stays under it at every swept mass (N*m/s; default 2100)")
     s.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/sweep or runs/sweep)")
     s.set_defaults(func=_sweep)
 
@@ -82,6 +85,9 @@ def check_numbers(args) -> None:
         raise ArgumentError(f"--videos {args.videos}: must be >= 0")
     if getattr(args, "perturbed_starts", 0) < 0:
         raise ArgumentError(f"--perturbed-starts {args.perturbed_starts}: the number of perturbed starts must be >= 0 (0 = off)")
+    bound = getattr(args, "chatter_bound", None)
+    if bound is not None and not (math.isfinite(bound) and bound > 0):
+        raise ArgumentError(f"--chatter-bound {bound}: the chatter bound must be a finite torque rate > 0 (N*m/s)")
     for flag in ("kp_scales", "kd_scales"):
         for v in getattr(args, flag, None) or ():
             if not (math.isfinite(v) and v >= 0):
@@ -187,7 +193,11 @@ def _sweep(args) -> int:
     plan = sweep_plan(subjects, controllers, mass_scales=args.mass_scales or [1.0], kp_scales=args.kp_scales,
                       kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps, noisy_reset=args.noisy_reset)
     result = S.sweep(policy, plan)
+    if "pd" in controllers:
+        result["gain_rule"] = S.gain_rule(result, args.chatter_bound or S.CHATTER_BOUND_NMPS)
     md, js = S.write(result, out)
     print(S.table(result))
+    if result.get("gain_rule"):
+        print(S.gain_rule_table(result["gain_rule"]))
     print(f"sweep: wrote {md} and {js}")
     return 0

@@ -6,6 +6,13 @@ slot axes of the same compiled program: the plan (``plan.sweep_plan``) runs thro
 ``gait-mjx eval``'s does. Seeds only matter with a noisy
 reset (``noisy_reset``: the training config's reset noise, phase still 0). Results: one row per slot
 with the tracking metrics, as ``sweep.json`` and a Markdown table ``sweep.md``.
+
+The baseline's gain rule (:func:`gain_rule`, issue 11's "which PD is the baseline"): of the gain sets swept with
+plain PD, the best is the one with the lowest RMSE at the nominal mass among those under which no walker falls and
+none chatters at any swept mass and seed, chatter judged at the physics rate (every walker's torque-rate RMS there
+under ``chatter_bound_nmps``; docs/envs.md "A finer grid and the physics-rate criterion move it"). Sweeping the
+masses the evaluation tests (``--mass-scales 0.95 1 1.05``) makes the rule hold where the robustness test looks:
+a lighter link lowers the delayed loop's margin, so gains at the edge of chatter at x1 buzz at x0.95.
 """
 
 from __future__ import annotations
@@ -22,6 +29,9 @@ from gait_mjx.evaluation.plan import EvalPlan, check_factors, run_plan, sweep_pl
 from gait_mjx.evaluation.rollouts import RolloutError  # noqa: F401  (the errors of a sweep's options)
 
 FORMAT = "gait_mjx.sweep/1"
+CHATTER_BOUND_NMPS = 2100.0  # 5 x 420 N*m/s, the bound first set on the tables' rate, now at the physics rate
+
+
 def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the sweep ``plan`` (``sweep_plan``) of ``policy`` (a trained one, or ``plan.pd_only(env_config)``);
     returns ``{"format", "grid", "rows": [...]}``, one row per walker."""
@@ -70,6 +80,91 @@ def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[st
     }
 
 
+def _rmse(row: dict[str, Any], joint: str) -> float | None:
+    return ((row.get("rmse_rad") or {}).get(joint) or [None])[0]
+
+
+def _physics_rate(row: dict[str, Any]) -> float | None:
+    return (row.get("torque_rate_by_sampling") or {}).get("physics")
+
+
+def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_NMPS, controller: str = "pd") -> dict[str, Any]:
+    """The gain rule on a sweep result's ``controller`` rows (module docstring): per gain set (kp x, kd x), hip
+    and knee RMSE at mass 1.0 (mean over subjects of the seeds' mean), the largest physics-rate torque-rate RMS
+    over every subject, mass and seed and where it was, the falls and walkers without a stable cycle, whether
+    it qualifies (no fall, every walker with stable cycles, every physics-rate rate known and under the bound)
+    and why not; ``best``: the qualifying set with the lowest mean of hip and knee RMSE, or None."""
+    base = (result.get("grid") or {}).get("base_gains") or {}
+    groups: dict[tuple[float, float], list] = {}
+    for r in result["rows"]:
+        if r["controller"] == controller:
+            groups.setdefault((r["kp_scale"], r["kd_scale"]), []).append(r)
+    sets = []
+    for (a, b), rows in sorted(groups.items()):
+        nominal: dict[str, list] = {}
+        for r in rows:
+            if r["mass_scale"] == 1.0:
+                nominal.setdefault(r["subject"], []).append(r)
+        rates = [(_physics_rate(r), r) for r in rows]
+        known = [(v, r) for v, r in rates if v is not None]
+        worst = max(known, key=lambda vr: vr[0]) if known else None
+        falls = sum(bool(r["fell"]) for r in rows)
+        no_cycles = sum(_rmse(r, "hip") is None for r in rows)
+        why = []
+        if falls:
+            why.append(f"{falls} of {len(rows)} walkers fell")
+        if no_cycles:
+            why.append(f"{no_cycles} of {len(rows)} walkers without a stable cycle")
+        if len(known) < len(rows):
+            why.append(f"{len(rows) - len(known)} walkers without a physics-rate torque rate")
+        if worst is not None and worst[0] >= chatter_bound_nmps:
+            why.append(f"chatter: {worst[0]:.0f} N*m/s at the physics rate ({worst[1]['subject']} at mass x{worst[1]['mass_scale']:g})")
+        if not nominal:
+            why.append("no walker at mass 1.0")
+        joint = {}
+        for j in ("hip", "knee"):
+            per_subject = [[_rmse(r, j) for r in rs] for rs in nominal.values()]
+            joint[j] = (float(np.mean([np.mean(v) for v in per_subject]))
+                        if per_subject and all(None not in v for v in per_subject) else None)
+        sets.append({
+            "kp_scale": a, "kd_scale": b,
+            "gains": {k: v * (a if k.startswith("kp") else b) for k, v in base.items()},
+            "hip_rmse_rad": joint["hip"], "knee_rmse_rad": joint["knee"],
+            "max_physics_rate_nmps": worst[0] if worst else None,
+            "max_at": {"subject": worst[1]["subject"], "mass_scale": worst[1]["mass_scale"]} if worst else None,
+            "falls": falls, "no_cycles": no_cycles, "walkers": len(rows),
+            "qualifies": not why, "why_not": "; ".join(why),
+        })
+    ok = [g for g in sets if g["qualifies"]]
+    best = min(ok, key=lambda g: 0.5 * (g["hip_rmse_rad"] + g["knee_rmse_rad"])) if ok else None
+    masses = sorted({r["mass_scale"] for rs in groups.values() for r in rs})
+    return {"controller": controller, "chatter_bound_nmps": chatter_bound_nmps, "sampling": "physics",
+            "mass_scales": masses, "score": "mean of hip and knee RMSE at mass 1.0 (mean over subjects)",
+            "sets": sets, "best": best}
+
+
+def gain_rule_table(rule: dict[str, Any]) -> str:
+    """Markdown section of :func:`gain_rule`'s result: one line per gain set, the best in bold."""
+    masses = ", ".join(f"x{m:g}" for m in rule["mass_scales"])
+    L = [f"## The gain rule ({rule['controller']}; chatter bound {rule['chatter_bound_nmps']:.0f} N·m/s at the physics rate, "
+         f"masses {masses})", "",
+         "| kp × | kd × | gains (N·m/rad, N·m·s/rad) | hip / knee RMSE at x1 (rad) | max physics-rate torque rate (N·m/s) | qualifies |",
+         "|---|---|---|---|---|---|"]
+    best = rule["best"]
+    for g in rule["sets"]:
+        gains = ", ".join(f"{k} {v:g}" for k, v in g["gains"].items())
+        rm = (f"{g['hip_rmse_rad']:.4f} / {g['knee_rmse_rad']:.4f}" if g["hip_rmse_rad"] is not None and g["knee_rmse_rad"] is not None
+              else "–")
+        rate = (f"{g['max_physics_rate_nmps']:.0f} ({g['max_at']['subject']} x{g['max_at']['mass_scale']:g})"
+                if g["max_physics_rate_nmps"] is not None else "–")
+        line = f"| {g['kp_scale']:g} | {g['kd_scale']:g} | {gains} | {rm} | {rate} | {'yes' if g['qualifies'] else 'no: ' + g['why_not']} |"
+        L.append(line.replace(f"| {g['kp_scale']:g} | {g['kd_scale']:g} |", f"| **{g['kp_scale']:g}** | **{g['kd_scale']:g}** |")
+                 if g is best else line)
+    L.append("")
+    L.append(f"Best: kp x{best['kp_scale']:g}, kd x{best['kd_scale']:g}." if best else "Best: none of the swept gain sets qualifies.")
+    return "\n".join(L) + "\n"
+
+
 def _env_dict(env_config) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(env_config), default=str))
 
@@ -116,6 +211,6 @@ def write(result: dict[str, Any], out_dir: pathlib.Path) -> tuple[pathlib.Path, 
     write_text(
         mp,
         f"# Sweep\n\nbase gains {g['base_gains']}; cycles: drop {g['cycles']['transient']}, keep {g['cycles']['keep']}.\n\n"
-        + table(result)
+        + table(result) + ("\n" + gain_rule_table(result["gain_rule"]) if result.get("gain_rule") else "")
     )
     return mp, jp

@@ -39,3 +39,63 @@ def test_table_with_walkers_without_stable_cycles():
     res = {"format": S.FORMAT, "grid": {}, "rows": [r]}
     line = [l for l in S.table(res).splitlines() if l.startswith("| a ")][0]
     assert "| 0.80 | – | – | 0.200 / 0.300 |" in line
+
+
+def _pd(subject, kp, kd, mass, hip, rate, fell=False):
+    r = _row(subject, kp, 0, hip, fell=fell)
+    r.update(kd_scale=kd, mass_scale=mass, torque_rate_by_sampling={"control_last": rate / 2, "control_mean": rate / 3, "physics": rate})
+    return r
+
+
+def _rule_result(rows):
+    return {"format": S.FORMAT, "grid": {"base_gains": {"kp_hip": 100.0, "kd_hip": 10.0, "kp_knee": 50.0, "kd_knee": 5.0},
+                                          "cycles": {"transient": 2, "keep": 10}}, "rows": rows}
+
+
+def test_gain_rule_picks_the_closest_set_that_never_chatters_at_any_mass(tmp_path):
+    rows = []
+    for s in ("a", "b"):
+        rows += [_pd(s, 1.0, 1.0, m, 0.010, 900.0) for m in (0.95, 1.0, 1.05)]  # qualifies
+        rows += [_pd(s, 2.0, 1.0, m, 0.006, 1500.0) for m in (0.95, 1.0, 1.05)]  # qualifies, closer: the best
+        # the closest at x1, but b buzzes at the lighter mass: out
+        rows += [_pd(s, 3.0, 1.0, m, 0.004, 5000.0 if (s == "b" and m == 0.95) else 1500.0) for m in (0.95, 1.0, 1.05)]
+        rows += [_pd(s, 4.0, 1.0, m, 0.003, 800.0, fell=(s == "a" and m == 1.05)) for m in (0.95, 1.0, 1.05)]  # a fall
+    rows.append(_pd("a", 1.0, 1.0, 1.0, 0.001, 100.0) | {"controller": "pd_ff"})  # another controller: not judged
+    rule = S.gain_rule(_rule_result(rows), chatter_bound_nmps=2100.0)
+    by = {(g["kp_scale"], g["kd_scale"]): g for g in rule["sets"]}
+    assert [k for k, g in by.items() if g["qualifies"]] == [(1.0, 1.0), (2.0, 1.0)]
+    assert rule["best"]["kp_scale"] == 2.0 and rule["best"]["gains"] == {"kp_hip": 200.0, "kd_hip": 10.0, "kp_knee": 100.0, "kd_knee": 5.0}
+    assert rule["best"]["hip_rmse_rad"] == pytest.approx(0.006) and rule["best"]["knee_rmse_rad"] == pytest.approx(0.012)
+    assert by[(3.0, 1.0)]["max_at"] == {"subject": "b", "mass_scale": 0.95} and "chatter: 5000" in by[(3.0, 1.0)]["why_not"]
+    assert "1 of 6 walkers fell" in by[(4.0, 1.0)]["why_not"]
+    assert rule["mass_scales"] == [0.95, 1.0, 1.05]
+    # a tighter bound moves the best; none left: None, said so in the table
+    assert S.gain_rule(_rule_result(rows), chatter_bound_nmps=1000.0)["best"]["kp_scale"] == 1.0
+    none = S.gain_rule(_rule_result(rows), chatter_bound_nmps=500.0)
+    assert none["best"] is None and "none of the swept gain sets qualifies" in S.gain_rule_table(none)
+    res = _rule_result(rows) | {"gain_rule": rule}
+    md, _ = S.write(res, tmp_path)
+    assert "| **2** | **1** |" in md.read_text()
+
+
+def test_gain_rule_refuses_walkers_it_cannot_judge():
+    no_rate = _pd("a", 1.0, 1.0, 1.0, 0.01, 100.0)
+    no_rate["torque_rate_by_sampling"] = None
+    no_cycles = _pd("a", 2.0, 1.0, 1.0, 0.01, 100.0)
+    no_cycles["rmse_rad"] = {"hip": None, "knee": None}
+    rule = S.gain_rule(_rule_result([no_rate, no_cycles]))
+    assert rule["best"] is None
+    assert "without a physics-rate torque rate" in rule["sets"][0]["why_not"]
+    assert "without a stable cycle" in rule["sets"][1]["why_not"]
+
+
+def test_chatter_bound_must_be_positive():
+    import argparse
+
+    from gait_mjx.evaluation.cli import ArgumentError, check_numbers
+
+    base = dict(steps=None, transient_cycles=2, keep_cycles=10, kp_scales=[1.0], kd_scales=[1.0])
+    check_numbers(argparse.Namespace(**base, chatter_bound=2100.0))
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ArgumentError, match="--chatter-bound"):
+            check_numbers(argparse.Namespace(**base, chatter_bound=bad))
