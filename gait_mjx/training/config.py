@@ -116,14 +116,16 @@ def rehab_env_config() -> WalkerEnvConfig:
       they were 2 ms ago, as a robot's sensors and bus deliver them. Without a delay plain PD tracks closer the
       stiffer it is, with no optimum (Kp up to 96 x the env's, docs/envs.md "Plain PD over a wider gain grid"),
       so no gain is "the best plain PD"; with it the stiff gains chatter and plain PD has a best.
-    * PD gains Kp 6600 / 4400 N*m/rad, Kd 25 / 12.5 N*m*s/rad (hip / knee): that best, the lowest RMSE without a
-      fall or chatter on the MJX walker under the delay, all five default subjects, chatter judged at the physics
-      rate (every subject's torque-rate RMS under 2,100 N*m/s there; ``gait-mjx sweep`` with the delay over Kp
-      x1-x1.75 and Kd x0.5-x1.25 of 4800 / 3200 and 40 / 20: 0.0056 / 0.0066 rad; Kp x1.375 with Kd x0.5 or
-      x0.75, and every Kp x1.5, buzz on 2014015 at 2,148-9,744 N*m/s; docs/envs.md "A sensing delay", "A finer
-      grid and the physics-rate criterion move it"). Until 2026-12-22 they were Kp 4800 / 3200, Kd 40 / 20, the
-      best of a coarser grid judged at the tables' 100 Hz rate, which hid the buzz. The Table 2 baseline is plain
-      PD at these gains, the best a delayed robot could run, not a weakened one.
+    * PD gains Kp 6300 / 4200 N*m/rad, Kd 30 / 15 N*m*s/rad (hip / knee): that best, the lowest RMSE without a
+      fall or chatter on the MJX walker under the delay, all five default subjects, at every link mass of the
+      robustness test (x0.95, x1, x1.05), chatter judged at the physics rate (every walker's torque-rate RMS under
+      2,100 N*m/s there): ``gait-mjx sweep --mass-scales 0.95 1 1.05`` names it (``sweep.gain_rule``; 0.0058 / 0.0066
+      rad; docs/envs.md "A sensing delay", "Judged at every mass the robustness test applies"). Kp 6600 / 4400, Kd
+      25 / 12.5 (the best at x1 alone, the named configs' until later on 2026-12-22) tracks 2 % / 0.5 % closer at x1
+      but buzzes on 2014015 at x0.95 (2,229 N*m/s), and so did the eval's knee at that mass (+14.7 %). Before that
+      they were Kp 4800 / 3200, Kd 40 / 20, the best of a coarser grid judged at the tables' 100 Hz rate, which hid
+      the buzz. The Table 2 baseline is plain PD at these gains, the best a delayed robot could run, not a weakened
+      one.
     * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
       MuJoCo C twin (gait_mjx.envs.feedforward): 8 harmonics, ILC gain 0.25, 16 iterations of 10 s each
       scored after 3 s, each iteration fitting the law's torque on the joints' present (undelayed) state at
@@ -176,7 +178,7 @@ def rehab_env_config() -> WalkerEnvConfig:
                                     pitch_damping_nms_per_rad=100.0, vertical_damping_ns_per_m_per_kg=15.0),
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
-        control=dataclasses.replace(env.control, kp_hip=6600.0, kd_hip=25.0, kp_knee=4400.0, kd_knee=12.5,
+        control=dataclasses.replace(env.control, kp_hip=6300.0, kd_hip=30.0, kp_knee=4200.0, kd_knee=15.0,
                                     sensing_delay_steps=1, feedforward_signal="undelayed", feedforward_lead_s=0.02,
                                     residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
