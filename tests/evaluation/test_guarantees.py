@@ -69,8 +69,13 @@ def test_sweep_of_a_per_subject_run_routes_slots_to_their_actors(tmp_path, monke
     monkeypatch.setattr(E, "load_run", lambda run_dir: pol)
     out = tmp_path / "sweep"
     assert main(["sweep", "--run-dir", str(tmp_path), "--steps", str(STEPS), "--out", str(out)]) == 0, capsys.readouterr().err
-    rows = json.loads((out / "sweep.json").read_text())["rows"]
+    result = json.loads((out / "sweep.json").read_text())
+    rows = result["rows"]
     assert sorted((r["subject"], r["controller"]) for r in rows) == [("s0", "pd"), ("s0", "policy"), ("s1", "pd"), ("s1", "policy")]
+    # the gain rule judges plain PD's one gain set; rollouts this short keep no stable cycle, so none qualifies
+    (only,) = result["gain_rule"]["sets"]
+    assert result["gain_rule"]["best"] is None and "without a stable cycle" in only["why_not"] and only["walkers"] == 2
+    assert "## The gain rule" in (out / "sweep.md").read_text()
 
 
 @pytest.mark.parametrize("argv,text", [
