@@ -3,7 +3,7 @@
 # cold and warm (issue 12), then a run of the gpu config for FULL_MIN minutes (default 3) with quality targets
 # it cannot reach, whose checkpoint `gait-mjx eval` reads on the CPU (the README's GPU row). The device returns
 # at most 8 files, so everything is packed into $OUT/call.tgz after each step (a call cut off at its limit
-# still returns what it had): ttq_cold/, ttq_warm/, full/ (each gpu_run.sh's files), run_*.txt.
+# still returns what it had): ttq_cold/, ttq_warm/, full/ (each gpu_run.sh's files), run_*.txt. FULL_MIN=0: no full run.
 #
 #   bash experiments/gpu_gains_call.sh      (carry [".whl"]; docs/training.md, "On a GPU")
 set -uo pipefail
@@ -21,6 +21,7 @@ for name in cold warm; do  # one compile cache: the first run fills it, the seco
   echo "ttq_$name done at $(( $(date +%s) - T0 )) s"
   pack
 done
+[ "${FULL_MIN:-3}" = 0 ] && { echo "no full run (FULL_MIN=0)"; exit 0; }
 GAIT_MJX_JAX_CACHE=/tmp/cache OUT="$res/full" bash experiments/gpu_run.sh full "${FULL_MIN:-3}" \
   --set run.stop_return=none --set run.stop_hip_rmse_rad=0.0012 --set run.stop_knee_rmse_rad=0.0010 \
   > "$res/run_full.txt" 2>&1
