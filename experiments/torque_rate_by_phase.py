@@ -1,0 +1,130 @@
+"""Where in the gait cycle is PD + feedforward rougher than plain PD? The torque rate at the physics rate, by phase.
+
+    python experiments/torque_rate_by_phase.py [--subjects 2014015 2014007] [--bins 20] [--seconds 20]
+        [--transient-s 3] [--set KEY=VALUE ...] [--out experiments/results/torque_rate_by_phase_cpu.json]
+
+On the MuJoCo C twin of the named configs' rig (``rehab_env_config``, mass x1), each subject's ILC feedforward as the
+env keeps it (learnt and checked as ``make train`` does, adapting online as the config says), from the ILC's start
+(the twin's phase-0 reset): plain PD and PD + ff, zero residual. At every physics step the applied torque of all
+actuated joints is recorded; after ``--transient-s``, the squared torque rate between physics steps is binned by
+the gait phase of the step. Per controller: the physics-rate torque-rate RMS, the tables' (each control step's last
+physics step, differenced at the control rate), and per phase bin the RMS of the rate there, each bin's share of the
+mean square, and PD + ff's excess over plain PD in each bin (N*m/s RMS within the bin, and in share of the whole
+excess). A diagnostic for docs/envs.md ("What the adaptation costs in smoothness"), not a setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def rollout(env, combination: int, start, ff, seconds: float, transient_s: float) -> dict:
+    """One C-twin rollout of the env's law with feedforward ``ff`` (None: plain PD): per-physics-step torques."""
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    w = CWalker(env, combination)
+    w.set_state(start)
+    w.set_feedforward(ff)
+    taus, phases, last = [], [], []
+    rate = env.physics_dt / w.stride_time_s
+    steps = int(round(seconds / env.dt))
+    for _ in range(steps):
+        phase0, sub = w.phase, iter(range(env.substeps))
+
+        def record():
+            phases.append((phase0 + next(sub) * rate) % 1.0)
+            taus.append(np.array(w.data.ctrl, np.float64))
+
+        last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
+    skip = int(round(transient_s / env.physics_dt))
+    tau, ph = np.asarray(taus)[skip:], np.asarray(phases)[skip:]
+    sq = np.mean(np.square(np.diff(tau, axis=0) / env.physics_dt), axis=1)  # [T-1], mean over joints, as the eval
+    skip_c = int(round(transient_s / env.dt))
+    lastc = np.asarray(last)[skip_c:]
+    tables = float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))
+    return {"sq": sq, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables}
+
+
+def by_phase(r: dict, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per phase bin: mean squared rate there and the bin's share of all samples' squared rate."""
+    idx = np.minimum((r["phase"] * bins).astype(int), bins - 1)
+    total = np.sum(r["sq"])
+    ms = np.array([np.mean(r["sq"][idx == b]) if np.any(idx == b) else 0.0 for b in range(bins)])
+    share = np.array([np.sum(r["sq"][idx == b]) / total for b in range(bins)])
+    return ms, share
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--subjects", nargs="+", default=["2014015", "2014007"])
+    ap.add_argument("--bins", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--transient-s", type=float, default=3.0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env config override")
+    ap.add_argument("--out", default=str(ROOT / "experiments/results/torque_rate_by_phase_cpu.json"))
+    args = ap.parse_args(argv)
+    if args.bins < 1 or args.seconds <= args.transient_s or args.transient_s < 0:
+        raise SystemExit("--bins must be >= 1 and --seconds > --transient-s >= 0")
+
+    from gait_mjx.config import apply_overrides
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.io_atomic import json_safe, write_text
+    from gait_mjx.training.config import rehab_env_config
+
+    t0 = time.time()
+    config = apply_overrides(rehab_env_config(), args.set)
+    subjects = load_references(default_reference_path(), args.subjects)
+    env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
+    out = {"command": " ".join(["python", "experiments/torque_rate_by_phase.py"] + (argv if argv is not None else sys.argv[1:])),
+           "gains": {k: getattr(config.control, k) for k in ("kp_hip", "kd_hip", "kp_knee", "kd_knee")},
+           "seconds": args.seconds, "transient_s": args.transient_s, "bins": args.bins, "subjects": {}}
+    for i, s in enumerate(subjects):
+        comb = env.nominal_combination(i)
+        start = env.feedforward_start_states([comb])[0]
+        ff = np.asarray(env.feedforward_coeffs[s.subject_id], np.float64)  # a subject kept at plain PD: zeros, held
+        pd, pdff = (rollout(env, comb, start, f, args.seconds, args.transient_s) for f in (None, ff))
+        (ms_pd, sh_pd), (ms_ff, sh_ff) = by_phase(pd, args.bins), by_phase(pdff, args.bins)
+        # excess mean square per bin, weighted by the bin's share of the time, so the bins' excesses sum to the whole
+        w = np.bincount(np.minimum((pdff["phase"] * args.bins).astype(int), args.bins - 1), minlength=args.bins) / len(pdff["phase"])
+        excess = (ms_ff - ms_pd) * w
+        # the kept feedforward's own rate (its Fourier series' derivative; before any online adaptation), per bin
+        from gait_mjx.data.fourier import fourier_eval_np
+
+        grid = (np.arange(args.bins * 50) + 0.5) / (args.bins * 50)
+        ff_rate = np.array([np.mean(np.square(fourier_eval_np(ff, g)[1])) for g in grid]) / float(s.stride_time_s) ** 2
+        ff_bin = np.sqrt(ff_rate.reshape(args.bins, 50).mean(axis=1))
+        out["subjects"][s.subject_id] = {
+            "physics_rate_rms": {"pd": pd["physics"], "pd_ff": pdff["physics"]},
+            "tables_rate_rms": {"pd": pd["tables"], "pd_ff": pdff["tables"]},
+            "feedforward_adapts": bool(env.feedforward_adapting.get(s.subject_id, True)),
+            "bin_rate_rms": {"pd": np.sqrt(ms_pd).tolist(), "pd_ff": np.sqrt(ms_ff).tolist()},
+            "bin_share": {"pd": sh_pd.tolist(), "pd_ff": sh_ff.tolist()},
+            "excess_share": (excess / np.sum(excess)).tolist() if np.sum(excess) > 0 else None,
+            "feedforward_own_rate_rms": {"all": float(np.sqrt(ff_rate.mean())), "bins": ff_bin.tolist()},
+        }
+        print(f"{s.subject_id}: physics-rate RMS PD {pd['physics']:.0f}, PD + ff {pdff['physics']:.0f}; tables' "
+              f"{pd['tables']:.0f} / {pdff['tables']:.0f} N*m/s")
+        print(f"  the kept feedforward's own rate: {np.sqrt(ff_rate.mean()):.0f} N*m/s RMS")
+        print("  phase  | PD rate | PD+ff rate | excess share | ff's own rate")
+        for b in range(args.bins):
+            ex = out["subjects"][s.subject_id]["excess_share"]
+            print(f"  {b / args.bins:.2f}-{(b + 1) / args.bins:.2f} | {np.sqrt(ms_pd[b]):7.0f} | {np.sqrt(ms_ff[b]):10.0f} | "
+                  + (f"{100 * ex[b]:+6.1f} %" if ex else "-") + f" | {ff_bin[b]:6.0f}")
+    out["elapsed_s"] = time.time() - t0
+    write_text(pathlib.Path(args.out), json.dumps(json_safe(out), indent=1, allow_nan=False))
+    print(f"wrote {args.out} in {out['elapsed_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
