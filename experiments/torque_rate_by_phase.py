@@ -9,7 +9,7 @@ env keeps it (learnt and checked as ``make train`` does, adapting online as the 
 actuated joints is recorded; after ``--transient-s``, the squared torque rate between physics steps is binned by
 the gait phase of the step. Per controller: the physics-rate torque-rate RMS, the tables' (each control step's last
 physics step, differenced at the control rate), and per phase bin the RMS of the rate there, each bin's share of the
-mean square, and PD + ff's excess over plain PD in each bin (N*m/s RMS within the bin, and in share of the whole
+mean square, the same per joint, and PD + ff's excess over plain PD in each bin (N*m/s RMS within the bin, and in share of the whole
 excess). A diagnostic for docs/envs.md ("What the adaptation costs in smoothness"), not a setting.
 """
 
@@ -47,11 +47,12 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
         last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
     skip = int(round(transient_s / env.physics_dt))
     tau, ph = np.asarray(taus)[skip:], np.asarray(phases)[skip:]
-    sq = np.mean(np.square(np.diff(tau, axis=0) / env.physics_dt), axis=1)  # [T-1], mean over joints, as the eval
+    sq_joint = np.square(np.diff(tau, axis=0) / env.physics_dt)  # [T-1, n_act]: the step into each step
+    sq = sq_joint.mean(axis=1)  # mean over joints, as the eval
     skip_c = int(round(transient_s / env.dt))
     lastc = np.asarray(last)[skip_c:]
     tables = float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))
-    return {"sq": sq, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables}
+    return {"sq": sq, "sq_joint": sq_joint, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables}
 
 
 def by_phase(r: dict, bins: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,6 +86,9 @@ def main(argv=None) -> int:
     config = apply_overrides(rehab_env_config(), args.set)
     subjects = load_references(default_reference_path(), args.subjects)
     env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
+    from gait_mjx.envs.walker_model import actuated_names
+
+    names = list(actuated_names(config.model))
     out = {"command": " ".join(["python", "experiments/torque_rate_by_phase.py"] + (argv if argv is not None else sys.argv[1:])),
            "gains": {k: getattr(config.control, k) for k in ("kp_hip", "kd_hip", "kp_knee", "kd_knee")},
            "seconds": args.seconds, "transient_s": args.transient_s, "bins": args.bins, "subjects": {}}
@@ -97,6 +101,10 @@ def main(argv=None) -> int:
         # excess mean square per bin, weighted by the bin's share of the time, so the bins' excesses sum to the whole
         w = np.bincount(np.minimum((pdff["phase"] * args.bins).astype(int), args.bins - 1), minlength=args.bins) / len(pdff["phase"])
         excess = (ms_ff - ms_pd) * w
+        # the same excess joint by joint (mean square over the run, each joint's share of the whole excess)
+        jx = (pdff["sq_joint"].mean(axis=0) - pd["sq_joint"].mean(axis=0)) / len(names)
+        joint_share = {n: float(v) for n, v in zip(names, jx / np.sum(jx))} if np.sum(jx) > 0 else None
+        joint_rms = {c: {n: float(v) for n, v in zip(names, np.sqrt(r["sq_joint"].mean(axis=0)))} for c, r in (("pd", pd), ("pd_ff", pdff))}
         # the kept feedforward's own rate (its Fourier series' derivative; before any online adaptation), per bin
         from gait_mjx.data.fourier import fourier_eval_np
 
@@ -110,10 +118,14 @@ def main(argv=None) -> int:
             "bin_rate_rms": {"pd": np.sqrt(ms_pd).tolist(), "pd_ff": np.sqrt(ms_ff).tolist()},
             "bin_share": {"pd": sh_pd.tolist(), "pd_ff": sh_ff.tolist()},
             "excess_share": (excess / np.sum(excess)).tolist() if np.sum(excess) > 0 else None,
+            "joint_rate_rms": joint_rms, "joint_excess_share": joint_share,
             "feedforward_own_rate_rms": {"all": float(np.sqrt(ff_rate.mean())), "bins": ff_bin.tolist()},
         }
         print(f"{s.subject_id}: physics-rate RMS PD {pd['physics']:.0f}, PD + ff {pdff['physics']:.0f}; tables' "
               f"{pd['tables']:.0f} / {pdff['tables']:.0f} N*m/s")
+        print("  per joint, PD / PD + ff rate (excess share): " + ", ".join(
+            f"{n} {joint_rms['pd'][n]:.0f} / {joint_rms['pd_ff'][n]:.0f}" + (f" ({100 * joint_share[n]:+.0f} %)" if joint_share else "")
+            for n in names))
         print(f"  the kept feedforward's own rate: {np.sqrt(ff_rate.mean()):.0f} N*m/s RMS")
         print("  phase  | PD rate | PD+ff rate | excess share | ff's own rate")
         for b in range(args.bins):
