@@ -9,7 +9,7 @@ encoders and a bus, some milliseconds late. Here the PD law of the env on its Mu
 (``gait_mjx.envs.mujoco_c.CWalker``, the named configs' rig, no feedforward, zero residual) acts on the joint angles
 and rates of ``control.sensing_delay_steps`` physics steps earlier (2 ms each; a delay is rounded to whole steps); the scales multiply
 ``BASE_GAINS`` (Kp 1200 / 800, Kd 40 / 20: the named configs' gains when this was measured; with the 2 ms delay they
-were then Kp 4800 / 3200, from this and the MJX sweeps, and are now Kp 6300 / 4200, Kd 30 / 15, docs/envs.md). Per delay and gain: hip /
+were then Kp 4800 / 3200, from this and the MJX sweeps, and are now Kp 6300 / 4200, Kd 27.5 / 13.75, docs/envs.md). Per delay and gain: hip /
 knee RMSE after 3 s, the torque-rate RMS (control-rate samples, as ``gait-mjx eval``), whether the walker stayed
 up; then per delay the gain pair with the lowest hip + knee RMSE among those where every subject stayed up, without
 chatter (mean torque-rate RMS under 5 x that of BASE_GAINS without delay). Writes

@@ -62,7 +62,10 @@ def register(subparsers) -> None:
                    help="override an env config key, e.g. support.fraction=0.3 or control.knee_torque_limit_nm=120 (repeatable)")
     s.add_argument("--chatter-bound", type=float, default=None, metavar="NMPS",
                    help="the gain rule's chatter bound: a gain set of plain PD qualifies when every walker's torque-rate "
-                   "RMS at the physics rate stays under it at every swept mass (N*m/s; default 2100)")
+                   "RMS at the physics rate stays under it, less --chatter-margin, at every swept mass (N*m/s; default 2100)")
+    s.add_argument("--chatter-margin", type=float, default=None, metavar="FRAC",
+                   help="the fraction under --chatter-bound a gain set must stay (default 0.1: at the edge of chatter "
+                   "the buzz depends on which walkers share the batch)")
     s.add_argument("--out", metavar="DIR", default=None, help="output folder (default RUN_DIR/sweep or runs/sweep)")
     s.set_defaults(func=_sweep)
 
@@ -88,6 +91,9 @@ def check_numbers(args) -> None:
     bound = getattr(args, "chatter_bound", None)
     if bound is not None and not (math.isfinite(bound) and bound > 0):
         raise ArgumentError(f"--chatter-bound {bound}: the chatter bound must be a finite torque rate > 0 (N*m/s)")
+    margin = getattr(args, "chatter_margin", None)
+    if margin is not None and not (math.isfinite(margin) and 0 <= margin < 1):
+        raise ArgumentError(f"--chatter-margin {margin}: the margin is a fraction of the bound, 0 <= FRAC < 1")
     for flag in ("kp_scales", "kd_scales"):
         for v in getattr(args, flag, None) or ():
             if not (math.isfinite(v) and v >= 0):
@@ -194,7 +200,8 @@ def _sweep(args) -> int:
                       kd_scales=args.kd_scales, seeds=args.seeds, cycles=cycles, n_steps=args.steps, noisy_reset=args.noisy_reset)
     result = S.sweep(policy, plan)
     if "pd" in controllers:
-        result["gain_rule"] = S.gain_rule(result, args.chatter_bound or S.CHATTER_BOUND_NMPS)
+        result["gain_rule"] = S.gain_rule(result, args.chatter_bound or S.CHATTER_BOUND_NMPS, chatter_margin_frac=(
+            S.CHATTER_MARGIN_FRAC if args.chatter_margin is None else args.chatter_margin))
     md, js = S.write(result, out)
     print(S.table(result))
     if result.get("gain_rule"):

@@ -10,7 +10,8 @@ with the tracking metrics, as ``sweep.json`` and a Markdown table ``sweep.md``.
 The baseline's gain rule (:func:`gain_rule`, issue 11's "which PD is the baseline"): of the gain sets swept with
 plain PD, the best is the one with the lowest RMSE at the nominal mass among those under which no walker falls and
 none chatters at any swept mass and seed, chatter judged at the physics rate (every walker's torque-rate RMS there
-under ``chatter_bound_nmps``; docs/envs.md "A finer grid and the physics-rate criterion move it"). Sweeping the
+under ``chatter_bound_nmps`` less a margin, ``chatter_margin_frac``: at the edge the buzz depends on the batch;
+docs/envs.md "A finer grid and the physics-rate criterion move it", "Judged at every mass the robustness test applies"). Sweeping the
 masses the evaluation tests (``--mass-scales 0.95 1 1.05``) makes the rule hold where the robustness test looks:
 a lighter link lowers the delayed loop's margin, so gains at the edge of chatter at x1 buzz at x0.95.
 """
@@ -30,6 +31,9 @@ from gait_mjx.evaluation.rollouts import RolloutError  # noqa: F401  (the errors
 
 FORMAT = "gait_mjx.sweep/1"
 CHATTER_BOUND_NMPS = 2100.0  # 5 x 420 N*m/s, the bound first set on the tables' rate, now at the physics rate
+# A set qualifies only this fraction under the bound: at the edge of chatter the buzz's size depends on which walkers
+# share the vmapped program (the same gains read 2,018 and 2,144 N*m/s in two batches, 6 %; docs/envs.md)
+CHATTER_MARGIN_FRAC = 0.1
 
 
 def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[str, Any]:
@@ -88,12 +92,14 @@ def _physics_rate(row: dict[str, Any]) -> float | None:
     return (row.get("torque_rate_by_sampling") or {}).get("physics")
 
 
-def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_NMPS, controller: str = "pd") -> dict[str, Any]:
+def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_NMPS, controller: str = "pd",
+              chatter_margin_frac: float = CHATTER_MARGIN_FRAC) -> dict[str, Any]:
     """The gain rule on a sweep result's ``controller`` rows (module docstring): per gain set (kp x, kd x), hip
     and knee RMSE at mass 1.0 (mean over subjects of the seeds' mean), the largest physics-rate torque-rate RMS
     over every subject, mass and seed and where it was, the falls and walkers without a stable cycle, whether
-    it qualifies (no fall, every walker with stable cycles, every physics-rate rate known and under the bound)
-    and why not; ``best``: the qualifying set with the lowest mean of hip and knee RMSE, or None."""
+    it qualifies (no fall, every walker with stable cycles, every physics-rate rate known and under the bound less
+    ``chatter_margin_frac`` of it) and why not; ``best``: the qualifying set with the lowest mean of hip and knee RMSE, or None."""
+    limit = chatter_bound_nmps * (1.0 - chatter_margin_frac)
     base = (result.get("grid") or {}).get("base_gains") or {}
     groups: dict[tuple[float, float], list] = {}
     for r in result["rows"]:
@@ -117,8 +123,9 @@ def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_
             why.append(f"{no_cycles} of {len(rows)} walkers without a stable cycle")
         if len(known) < len(rows):
             why.append(f"{len(rows) - len(known)} walkers without a physics-rate torque rate")
-        if worst is not None and worst[0] >= chatter_bound_nmps:
-            why.append(f"chatter: {worst[0]:.0f} N*m/s at the physics rate ({worst[1]['subject']} at mass x{worst[1]['mass_scale']:g})")
+        if worst is not None and worst[0] >= limit:
+            why.append(f"chatter: {worst[0]:.0f} N*m/s at the physics rate ({worst[1]['subject']} at mass x{worst[1]['mass_scale']:g}; "
+                       f"limit {limit:.0f})")
         if not nominal:
             why.append("no walker at mass 1.0")
         joint = {}
@@ -138,7 +145,8 @@ def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_
     ok = [g for g in sets if g["qualifies"]]
     best = min(ok, key=lambda g: 0.5 * (g["hip_rmse_rad"] + g["knee_rmse_rad"])) if ok else None
     masses = sorted({r["mass_scale"] for rs in groups.values() for r in rs})
-    return {"controller": controller, "chatter_bound_nmps": chatter_bound_nmps, "sampling": "physics",
+    return {"controller": controller, "chatter_bound_nmps": chatter_bound_nmps, "chatter_margin_frac": chatter_margin_frac,
+            "chatter_limit_nmps": limit, "sampling": "physics",
             "mass_scales": masses, "score": "mean of hip and knee RMSE at mass 1.0 (mean over subjects)",
             "sets": sets, "best": best}
 
@@ -146,8 +154,9 @@ def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_
 def gain_rule_table(rule: dict[str, Any]) -> str:
     """Markdown section of :func:`gain_rule`'s result: one line per gain set, the best in bold."""
     masses = ", ".join(f"x{m:g}" for m in rule["mass_scales"])
+    limit = rule.get("chatter_limit_nmps", rule["chatter_bound_nmps"])
     L = [f"## The gain rule ({rule['controller']}; chatter bound {rule['chatter_bound_nmps']:.0f} N·m/s at the physics rate, "
-         f"masses {masses})", "",
+         f"qualifying under {limit:.0f} (a margin of {100 * rule.get('chatter_margin_frac', 0.0):g} %), masses {masses})", "",
          "| kp × | kd × | gains (N·m/rad, N·m·s/rad) | hip / knee RMSE at x1 (rad) | max physics-rate torque rate (N·m/s) | qualifies |",
          "|---|---|---|---|---|---|"]
     best = rule["best"]

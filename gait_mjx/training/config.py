@@ -116,16 +116,16 @@ def rehab_env_config() -> WalkerEnvConfig:
       they were 2 ms ago, as a robot's sensors and bus deliver them. Without a delay plain PD tracks closer the
       stiffer it is, with no optimum (Kp up to 96 x the env's, docs/envs.md "Plain PD over a wider gain grid"),
       so no gain is "the best plain PD"; with it the stiff gains chatter and plain PD has a best.
-    * PD gains Kp 6300 / 4200 N*m/rad, Kd 30 / 15 N*m*s/rad (hip / knee): that best, the lowest RMSE without a
+    * PD gains Kp 6300 / 4200 N*m/rad, Kd 27.5 / 13.75 N*m*s/rad (hip / knee): that best, the lowest RMSE without a
       fall or chatter on the MJX walker under the delay, all five default subjects, at every link mass of the
       robustness test (x0.95, x1, x1.05), chatter judged at the physics rate (every walker's torque-rate RMS under
-      2,100 N*m/s there): ``gait-mjx sweep --mass-scales 0.95 1 1.05`` names it (``sweep.gain_rule``; 0.0058 / 0.0066
-      rad; docs/envs.md "A sensing delay", "Judged at every mass the robustness test applies"). Kp 6600 / 4400, Kd
-      25 / 12.5 (the best at x1 alone, the named configs' until later on 2026-12-22) tracks 2 % / 0.5 % closer at x1
-      but buzzes on 2014015 at x0.95 (2,229 N*m/s), and so did the eval's knee at that mass (+14.7 %). Before that
-      they were Kp 4800 / 3200, Kd 40 / 20, the best of a coarser grid judged at the tables' 100 Hz rate, which hid
-      the buzz. The Table 2 baseline is plain PD at these gains, the best a delayed robot could run, not a weakened
-      one.
+      2,100 N*m/s there less a 10 % margin, since at the edge the buzz's size depends on the vmapped batch): ``gait-mjx
+      sweep --mass-scales 0.95 1 1.05`` names it (``sweep.gain_rule``; 0.0058 / 0.0067 rad; docs/envs.md "A sensing
+      delay", "Judged at every mass the robustness test applies"). Earlier on 2026-12-22 they were Kp 6600 / 4400, Kd
+      25 / 12.5 (the best at x1 alone, which buzzes on 2014015 at x0.95: the eval's knee +14.7 % there), then Kp 6300 /
+      4200, Kd 30 / 15 (the best over the masses without the margin, at 2,018 N*m/s); before that Kp 4800 / 3200, Kd
+      40 / 20, the best of a coarser grid judged at the tables' 100 Hz rate, which hid the buzz. The Table 2 baseline
+      is plain PD at these gains, the best a delayed robot could run, not a weakened one.
     * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
       MuJoCo C twin (gait_mjx.envs.feedforward): 8 harmonics, ILC gain 0.25, 16 iterations of 10 s each
       scored after 3 s, each iteration fitting the law's torque on the joints' present (undelayed) state at
@@ -178,7 +178,7 @@ def rehab_env_config() -> WalkerEnvConfig:
                                     pitch_damping_nms_per_rad=100.0, vertical_damping_ns_per_m_per_kg=15.0),
         treadmill=dataclasses.replace(env.treadmill, enabled=True),
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
-        control=dataclasses.replace(env.control, kp_hip=6300.0, kd_hip=30.0, kp_knee=4200.0, kd_knee=15.0,
+        control=dataclasses.replace(env.control, kp_hip=6300.0, kd_hip=27.5, kp_knee=4200.0, kd_knee=13.75,
                                     sensing_delay_steps=1, feedforward_signal="undelayed", feedforward_lead_s=0.02,
                                     residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,

@@ -43,7 +43,7 @@ def test_report_writes_figures_table_and_json(ref_file, tmp_path):
     c = build_config(None).env.control
     assert res["gains"] == {"kp": [c.kp_hip, c.kp_knee], "kd": [c.kd_hip, c.kd_knee]}
     ly = res["lyapunov_regulation"]
-    assert ly["V_max_step_increase_rel"] <= 1e-5  # measured 1.8e-6 at Kp 6300 / 4200 (2.1e-6 at 6600 / 4400; a wrong M or sign: order 1)
+    assert ly["V_max_step_increase_rel"] <= 1e-5  # measured ~2e-6 at the named configs' gains (a wrong M or sign: order 1)
     assert max(ly["V_final_J"]) <= 1e-9 * min(ly["V_initial_J"])
     assert res["lyapunov_regulation"]["paper_eq23_max_step_increase_J"] > 0
     assert [r["joint"] for r in res["inverse_dynamics_table"]] == ["hip", "knee"]

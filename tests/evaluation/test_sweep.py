@@ -70,7 +70,12 @@ def test_gain_rule_picks_the_closest_set_that_never_chatters_at_any_mass(tmp_pat
     assert "1 of 6 walkers fell" in by[(4.0, 1.0)]["why_not"]
     assert rule["mass_scales"] == [0.95, 1.0, 1.05]
     # a tighter bound moves the best; none left: None, said so in the table
-    assert S.gain_rule(_rule_result(rows), chatter_bound_nmps=1000.0)["best"]["kp_scale"] == 1.0
+    assert S.gain_rule(_rule_result(rows), chatter_bound_nmps=1100.0)["best"]["kp_scale"] == 1.0  # limit 990
+    # the margin: 1500 is under 1600 but not 10 % under it (1440); without a margin it qualifies again
+    assert S.gain_rule(_rule_result(rows), chatter_bound_nmps=1600.0)["best"]["kp_scale"] == 1.0
+    bare = S.gain_rule(_rule_result(rows), chatter_bound_nmps=1600.0, chatter_margin_frac=0.0)
+    assert bare["best"]["kp_scale"] == 2.0 and bare["chatter_limit_nmps"] == 1600.0
+    assert "limit 1440" in S.gain_rule(_rule_result(rows), chatter_bound_nmps=1600.0)["sets"][1]["why_not"]
     none = S.gain_rule(_rule_result(rows), chatter_bound_nmps=500.0)
     assert none["best"] is None and "none of the swept gain sets qualifies" in S.gain_rule_table(none)
     res = _rule_result(rows) | {"gain_rule": rule}
@@ -89,13 +94,36 @@ def test_gain_rule_refuses_walkers_it_cannot_judge():
     assert "without a stable cycle" in rule["sets"][1]["why_not"]
 
 
-def test_chatter_bound_must_be_positive():
+def test_chatter_bound_must_be_positive_and_the_margin_a_fraction():
     import argparse
 
     from gait_mjx.evaluation.cli import ArgumentError, check_numbers
 
     base = dict(steps=None, transient_cycles=2, keep_cycles=10, kp_scales=[1.0], kd_scales=[1.0])
-    check_numbers(argparse.Namespace(**base, chatter_bound=2100.0))
+    check_numbers(argparse.Namespace(**base, chatter_bound=2100.0, chatter_margin=0.0))
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ArgumentError, match="--chatter-bound"):
             check_numbers(argparse.Namespace(**base, chatter_bound=bad))
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ArgumentError, match="--chatter-margin"):
+            check_numbers(argparse.Namespace(**base, chatter_bound=None, chatter_margin=bad))
+
+
+def test_the_rule_on_sweeps_already_run_pools_files_of_one_base(tmp_path):
+    from experiments import gain_rule as GR
+
+    a, b = _rule_result([_pd("a", 1.0, 1.0, 1.0, 0.010, 900.0)]), _rule_result([_pd("a", 2.0, 1.0, 1.0, 0.006, 1500.0)])
+    fa, fb = tmp_path / "a.json", tmp_path / "b.json"
+    fa.write_text(json.dumps(a)), fb.write_text(json.dumps(b))
+    out = tmp_path / "rule.json"
+    assert GR.main([str(fa), str(fb), "--out", str(out)]) == 0
+    rule = json.loads(out.read_text())
+    assert rule["best"]["kp_scale"] == 2.0 and rule["sweeps"] == [str(fa), str(fb)] and rule["chatter_limit_nmps"] == 1890.0
+    other = _rule_result([_pd("a", 1.0, 1.0, 1.0, 0.01, 900.0)])
+    other["grid"]["base_gains"] = {"kp_hip": 1.0}
+    fo = tmp_path / "o.json"
+    fo.write_text(json.dumps(other))
+    with pytest.raises(SystemExit, match="base gains"):
+        GR.main([str(fa), str(fo)])
+    with pytest.raises(SystemExit, match="--chatter-margin"):
+        GR.main([str(fa), "--chatter-margin", "1"])
