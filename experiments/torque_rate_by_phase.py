@@ -55,9 +55,14 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
     return {"sq": sq, "sq_joint": sq_joint, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables}
 
 
+def bin_index(phase: np.ndarray, bins: int) -> np.ndarray:
+    """The phase bin of each sample (phase in [0, 1); the top edge stays in the last bin)."""
+    return np.minimum((phase * bins).astype(int), bins - 1)
+
+
 def by_phase(r: dict, bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Per phase bin: mean squared rate there and the bin's share of all samples' squared rate."""
-    idx = np.minimum((r["phase"] * bins).astype(int), bins - 1)
+    idx = bin_index(r["phase"], bins)
     total = np.sum(r["sq"])
     ms = np.array([np.mean(r["sq"][idx == b]) if np.any(idx == b) else 0.0 for b in range(bins)])
     share = np.array([np.sum(r["sq"][idx == b]) / total for b in range(bins)])
@@ -77,8 +82,10 @@ def main(argv=None) -> int:
         raise SystemExit("--bins must be >= 1 and --seconds > --transient-s >= 0")
 
     from gait_mjx.config import apply_overrides
+    from gait_mjx.data.fourier import fourier_eval_np
     from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.envs.walker_model import actuated_names
     from gait_mjx.io_atomic import json_safe, write_text
     from gait_mjx.training.config import rehab_env_config
 
@@ -86,8 +93,6 @@ def main(argv=None) -> int:
     config = apply_overrides(rehab_env_config(), args.set)
     subjects = load_references(default_reference_path(), args.subjects)
     env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
-    from gait_mjx.envs.walker_model import actuated_names
-
     names = list(actuated_names(config.model))
     out = {"command": " ".join(["python", "experiments/torque_rate_by_phase.py"] + (argv if argv is not None else sys.argv[1:])),
            "gains": {k: getattr(config.control, k) for k in ("kp_hip", "kd_hip", "kp_knee", "kd_knee")},
@@ -99,15 +104,13 @@ def main(argv=None) -> int:
         pd, pdff = (rollout(env, comb, start, f, args.seconds, args.transient_s) for f in (None, ff))
         (ms_pd, sh_pd), (ms_ff, sh_ff) = by_phase(pd, args.bins), by_phase(pdff, args.bins)
         # excess mean square per bin, weighted by the bin's share of the time, so the bins' excesses sum to the whole
-        w = np.bincount(np.minimum((pdff["phase"] * args.bins).astype(int), args.bins - 1), minlength=args.bins) / len(pdff["phase"])
+        w = np.bincount(bin_index(pdff["phase"], args.bins), minlength=args.bins) / len(pdff["phase"])
         excess = (ms_ff - ms_pd) * w
         # the same excess joint by joint (mean square over the run, each joint's share of the whole excess)
         jx = (pdff["sq_joint"].mean(axis=0) - pd["sq_joint"].mean(axis=0)) / len(names)
         joint_share = {n: float(v) for n, v in zip(names, jx / np.sum(jx))} if np.sum(jx) > 0 else None
         joint_rms = {c: {n: float(v) for n, v in zip(names, np.sqrt(r["sq_joint"].mean(axis=0)))} for c, r in (("pd", pd), ("pd_ff", pdff))}
         # the kept feedforward's own rate (its Fourier series' derivative; before any online adaptation), per bin
-        from gait_mjx.data.fourier import fourier_eval_np
-
         grid = (np.arange(args.bins * 50) + 0.5) / (args.bins * 50)
         ff_rate = np.array([np.mean(np.square(fourier_eval_np(ff, g)[1])) for g in grid]) / float(s.stride_time_s) ** 2
         ff_bin = np.sqrt(ff_rate.reshape(args.bins, 50).mean(axis=1))

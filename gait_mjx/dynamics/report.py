@@ -178,12 +178,13 @@ def run_report(
 
     regs = [st.simulate_regulation(p, q0, REGULATION_TARGET, kp, kd, dq0=dq0, t_end=3.0) for q0, dq0 in REGULATION_STARTS]
     regs_pd = [st.simulate_regulation(p, q0, REGULATION_TARGET, kp, kd, dq0=dq0, t_end=3.0, gravity_compensation=False) for q0, dq0 in REGULATION_STARTS]
+    v_rise = max(st.max_increase(r["V"]) for r in regs)
     lyap = {
         "target_rad": list(REGULATION_TARGET),
-        "V_max_step_increase_J": max(st.max_increase(r["V"]) for r in regs),
+        "V_max_step_increase_J": v_rise,
         # the same over the largest starting V: V's scale grows with Kp (1/2 e'Kp e), and a torque held over each
         # 0.5 ms step lets a stiff loop's sampled V rise by a little, though it falls by orders of magnitude overall
-        "V_max_step_increase_rel": max(st.max_increase(r["V"]) for r in regs) / max(float(r["V"][0]) for r in regs),
+        "V_max_step_increase_rel": v_rise / max(float(r["V"][0]) for r in regs),
         "V_initial_J": [float(r["V"][0]) for r in regs],
         "V_final_J": [float(r["V"][-1]) for r in regs],
         "paper_eq23_max_step_increase_J": max(st.max_increase(r["V_paper"]) for r in regs),

@@ -166,9 +166,8 @@ def gain_rule_table(rule: dict[str, Any]) -> str:
               else "–")
         rate = (f"{g['max_physics_rate_nmps']:.0f} ({g['max_at']['subject']} x{g['max_at']['mass_scale']:g})"
                 if g["max_physics_rate_nmps"] is not None else "–")
-        line = f"| {g['kp_scale']:g} | {g['kd_scale']:g} | {gains} | {rm} | {rate} | {'yes' if g['qualifies'] else 'no: ' + g['why_not']} |"
-        L.append(line.replace(f"| {g['kp_scale']:g} | {g['kd_scale']:g} |", f"| **{g['kp_scale']:g}** | **{g['kd_scale']:g}** |")
-                 if g is best else line)
+        a, b = (f"**{x:g}**" if g is best else f"{x:g}" for x in (g["kp_scale"], g["kd_scale"]))
+        L.append(f"| {a} | {b} | {gains} | {rm} | {rate} | {'yes' if g['qualifies'] else 'no: ' + g['why_not']} |")
     L.append("")
     L.append(f"Best: kp x{best['kp_scale']:g}, kd x{best['kd_scale']:g}." if best else "Best: none of the swept gain sets qualifies.")
     return "\n".join(L) + "\n"
