@@ -73,6 +73,31 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     out_dir = pathlib.Path(out_dir)
     P = results["protocol"]
     subj = results["subjects"]
+    rp = results.get("robustness_perturbed") or {}
+    sm = results.get("smoothness_perturbed") or {}
+    L: list[str] = []
+    L.extend(intro_section(results))
+    L.extend(headline_section(results))
+    L.extend(notes_section(results.get("notes")))
+    L.extend(table2_section(subj))
+    L.extend(sampling_section(subj))
+    L.extend(record_section(subj))
+    L.extend(per_leg_section(subj))
+    L.extend(generalisation_section(results.get("generalisation") or {}))
+    L.extend(robustness_section(results.get("robustness") or {}))
+    if rp.get("subjects"):
+        L.extend(perturbed_section(rp))
+    if sm.get("subjects"):
+        L.extend(smoothness_section(sm))
+    L.extend(figures_section(results.get("figures") or {}, out_dir))
+    L.extend(video_section(results.get("video") or {}, out_dir))
+    L.extend(protocol_section(P))
+    return "\n".join(L)
+
+
+def intro_section(results: Mapping[str, Any]) -> list[str]:
+    """The report's title and opening paragraphs: the rollouts, the rig's departures, the control gains and motors."""
+    P = results["protocol"]
     L: list[str] = []
     L.append(f"# Evaluation of `{results.get('run_dir') or results.get('reference_source') or '?'}`")
     L.append("")
@@ -113,8 +138,14 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
                      f"{h_lo:g} .. {h_hi:g} and knee {k_lo:g} .. {k_hi:g} N·m; torques beyond them (the torque-range "
                      "rows) are a departure: docs/envs.md, \"The hip motor's size\".")
     L.append("")
-    # ---- headline: method beside ours
+    return L
+
+
+def headline_section(results: Mapping[str, Any]) -> list[str]:
+    """The report's "The method's numbers beside ours" section: the article's numbers against the overall results."""
+    P = results["protocol"]
     ov = results.get("overall", {})
+    L: list[str] = []
     L.append("## The method's numbers beside ours")
     L.append("")
     L.append(f"Ours: over the subjects {', '.join(ov.get('subjects') or [])} (the policy's training subjects when evaluated; "
@@ -123,6 +154,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("| quantity | method (article) | ours: PD + DDPG | ours: PD only |")
     L.append("|---|---|---|---|")
+
     def _n(ctrl):
         o = ov.get(ctrl) or {}
         return f" ({o.get('subjects_with_cycles', '?')} of {o.get('n', '?')} subjects)" if o.get("subjects_with_cycles") != o.get("n") else ""
@@ -177,16 +209,22 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
                  f"({fmt_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('hip'))} / {fmt_pct((ov.get('pd_ff_reduction_vs_pd_pct') or {}).get('knee'))} vs PD); "
                  f"torque-rate RMS {fmt_num(pf.get('torque_rate_rms'), 1)} |")
     L.append("")
-    if results.get("notes"):
-        for n in results["notes"]:
-            L.append(f"> {n}")
-        L.append("")
-    # ---- per-subject comparison table (Table 2)
-    L.append("## Policy against PD, per subject (the article's Table 2)")
-    L.append("")
+    return L
+
+
+def notes_section(notes: Any) -> list[str]:
+    """The report's notes as block quotes under the headline table; empty when there are none."""
+    if not notes:
+        return []
+    return [f"> {n}" for n in notes] + [""]
+
+
+def table2_section(subjects: Mapping[str, Any]) -> list[str]:
+    """The report's "Policy against PD, per subject" section (the article's Table 2)."""
+    L = ["## Policy against PD, per subject (the article's Table 2)", ""]
     L.append("| subject | trained on | controller | hip RMSE (rad) | knee RMSE (rad) | hip RMSE (deg) | knee RMSE (deg) | max err (rad) | torque-rate RMS (N·m/s) | effort (N²m²) | speed (m/s, subject's) | stride (s, subject's) | cycles kept | fell |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for sid, s in subj.items():
+    for sid, s in subjects.items():
         for ctrl in ("policy", "pd", "pd_ff"):  # pd_ff: PD + feedforward, where the run has one
             m = s.get(ctrl)
             if m is None:
@@ -215,13 +253,21 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("Reduction = 100 · (1 − policy / PD): positive means the policy's value is lower.")
     L.append("")
-    L.extend(sampling_section(subj))
-    # ---- whole usable record (comparable when walkers fall before the stable cycles)
-    L.append("## Whole record (from the start to the end or the fall, transient included)")
-    L.append("")
+    return L
+
+
+def _span(tq: Mapping[str, Any], keys: tuple[str, ...]) -> list[float] | None:
+    """The [min, max] over the torque ranges ``tq`` of those of ``keys`` it has; None when it has none."""
+    ks = [k for k in keys if k in tq]
+    return [min(tq[k][0] for k in ks), max(tq[k][1] for k in ks)] if ks else None
+
+
+def record_section(subjects: Mapping[str, Any]) -> list[str]:
+    """The report's "Whole record" section: start to end or fall, transient included (comparable when walkers fall)."""
+    L = ["## Whole record (from the start to the end or the fall, transient included)", ""]
     L.append("| subject | controller | walked (s) | fell | hip RMSE (rad) | knee RMSE (rad) | hip torque (N·m) | knee torque (N·m) | torque-rate RMS (N·m/s) |")
     L.append("|---|---|---|---|---|---|---|---|---|")
-    for sid, s in subj.items():
+    for sid, s in subjects.items():
         for ctrl in ("policy", "pd"):
             m = s.get(ctrl)
             if m is None:
@@ -229,22 +275,20 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
             rec = m.get("record") or {}
             rr = rec.get("rmse_rad") or {}
             tq = rec.get("torque_range_nm") or {}
-
-            def span(keys):
-                ks = [k for k in keys if k in tq]
-                return [min(tq[k][0] for k in ks), max(tq[k][1] for k in ks)] if ks else None
-
             L.append(
                 f"| {sid} | {ctrl} | {fmt_num(rec.get('duration_s'), 2)} | {'yes' if m.get('fell') else 'no'} | {fmt_num(rr.get('hip'), 4)} | "
-                f"{fmt_num(rr.get('knee'), 4)} | {_rng(span(('hip_r', 'hip_l')))} | {_rng(span(('knee_r', 'knee_l')))} | {fmt_num(rec.get('torque_rate_rms'), 1)} |"
+                f"{fmt_num(rr.get('knee'), 4)} | {_rng(_span(tq, ('hip_r', 'hip_l')))} | {_rng(_span(tq, ('knee_r', 'knee_l')))} | {fmt_num(rec.get('torque_rate_rms'), 1)} |"
             )
     L.append("")
-    # ---- per-leg, torque ranges, settling
-    L.append("## Per leg, torques and settling")
-    L.append("")
+    return L
+
+
+def per_leg_section(subjects: Mapping[str, Any]) -> list[str]:
+    """The report's "Per leg, torques and settling" section."""
+    L = ["## Per leg, torques and settling", ""]
     L.append("| subject | controller | hip_r | hip_l | knee_r | knee_l | hip torque (N·m) | knee torque (N·m) | in method's range (hip / knee) | settle < 0.1 rad (s) hip / knee |")
     L.append("|---|---|---|---|---|---|---|---|---|---|")
-    for sid, s in subj.items():
+    for sid, s in subjects.items():
         for ctrl in ("policy", "pd"):
             m = s.get(ctrl)
             if m is None:
@@ -262,85 +306,97 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.append("")
     L.append("Settling time: from the start of the rollout until the absolute error stays below the threshold for the rest of the record (– = never).")
     L.append("")
-    # ---- generalisation
-    gen = results.get("generalisation") or {}
-    if gen.get("heldout_subjects"):
-        L.append("## Generalisation: subjects the policy did not train on")
-        L.append("")
-        L.append(f"Trained on: {', '.join(gen.get('trained_subjects') or []) or '–'}; held out: {', '.join(gen['heldout_subjects'])}.")
-        L.append("")
-        L.append("| subjects | controller | hip RMSE (rad) | knee RMSE (rad) | falls | reduction vs PD hip / knee |")
-        L.append("|---|---|---|---|---|---|")
-        for label, key in (("trained", "trained_overall"), ("held out", "heldout_overall")):
-            o = gen.get(key) or {}
-            for ctrl in ("policy", "pd"):
-                oc = o.get(ctrl) or {}
-                red = o.get("reduction_pct") or {}
-                L.append(
-                    f"| {label} ({oc.get('n', 0)}) | {ctrl} | {fmt_mean_sd((oc.get('rmse_rad') or {}).get('hip'), 4)} | "
-                    f"{fmt_mean_sd((oc.get('rmse_rad') or {}).get('knee'), 4)} | {oc.get('falls', '–')} | "
-                    + (f"{fmt_pct(red.get('hip'))} / {fmt_pct(red.get('knee'))}" if ctrl == "policy" else "") + " |"
-                )
-        L.append("")
-        L.append("Mean ± sd over subjects of each subject's mean RMSE over its kept cycles (subjects without stable cycles are left out).")
-        L.append("")
-    # ---- robustness
-    if rob.get("subjects"):
-        L.append("## Robustness to link-mass error (RMSE change against scale 1.0)")
-        L.append("")
-        scales = [s for s in rob["mass_scales"] if float(s) != 1.0]
-        L.append("| subject | controller | joint | " + " | ".join(f"×{float(s):g}" for s in scales) + " |")
-        L.append("|---|---|---|" + "---|" * len(scales))
-        for sid, by_ctrl in rob["subjects"].items():
-            for ctrl, by_scale in by_ctrl.items():
-                for j in ("hip", "knee"):
-                    cells = []
-                    for s in scales:
-                        e = by_scale.get(str(float(s))) or {}
-                        cell = fmt_pct((e.get("change_pct") or {}).get(j))
-                        if e.get("fell"):
-                            cell += " (fell)"
-                        cells.append(cell)
-                    L.append(f"| {sid} | {ctrl} | {j} | " + " | ".join(cells) + " |")
-        L.append("")
-        L.append(f"The method reports less than +{METHOD['mass_robustness_max_increase_pct']['hip']:g} % (hip) and "
-                 f"+{METHOD['mass_robustness_max_increase_pct']['knee']:g} % (knee) at ±5 % link mass.")
-        L.append("")
-    if rp.get("subjects"):
-        L.extend(perturbed_section(rp))
-    if sm.get("subjects"):
-        L.extend(smoothness_section(sm))
-    # ---- figures
-    figs = results.get("figures") or {}
-    if figs:
-        L.append("## Figures")
-        L.append("")
-        for name, p in figs.get("overall", {}).items():
-            if p:
-                L.append(f"### {name.replace('_', ' ')}")
-                L.append(f"![{name}]({_rel(p, out_dir)})")
-                L.append("")
-        for sid, by_name in figs.get("subjects", {}).items():
-            L.append(f"### subject {sid}")
-            for name, p in by_name.items():
-                if p:
-                    L.append(f"![{sid} {name}]({_rel(p, out_dir)})")
+    return L
+
+
+def generalisation_section(gen: Mapping[str, Any]) -> list[str]:
+    """The report's "Generalisation" section (trained against held-out subjects); empty without held-out subjects."""
+    if not gen.get("heldout_subjects"):
+        return []
+    L = ["## Generalisation: subjects the policy did not train on", ""]
+    L.append(f"Trained on: {', '.join(gen.get('trained_subjects') or []) or '–'}; held out: {', '.join(gen['heldout_subjects'])}.")
+    L.append("")
+    L.append("| subjects | controller | hip RMSE (rad) | knee RMSE (rad) | falls | reduction vs PD hip / knee |")
+    L.append("|---|---|---|---|---|---|")
+    for label, key in (("trained", "trained_overall"), ("held out", "heldout_overall")):
+        o = gen.get(key) or {}
+        for ctrl in ("policy", "pd"):
+            oc = o.get(ctrl) or {}
+            red = o.get("reduction_pct") or {}
+            L.append(
+                f"| {label} ({oc.get('n', 0)}) | {ctrl} | {fmt_mean_sd((oc.get('rmse_rad') or {}).get('hip'), 4)} | "
+                f"{fmt_mean_sd((oc.get('rmse_rad') or {}).get('knee'), 4)} | {oc.get('falls', '–')} | "
+                + (f"{fmt_pct(red.get('hip'))} / {fmt_pct(red.get('knee'))}" if ctrl == "policy" else "") + " |"
+            )
+    L.append("")
+    L.append("Mean ± sd over subjects of each subject's mean RMSE over its kept cycles (subjects without stable cycles are left out).")
+    L.append("")
+    return L
+
+
+def robustness_section(rob: Mapping[str, Any]) -> list[str]:
+    """The report's "Robustness to link-mass error" section from ``robustness``; empty without subjects."""
+    if not rob.get("subjects"):
+        return []
+    L = ["## Robustness to link-mass error (RMSE change against scale 1.0)", ""]
+    scales = [s for s in rob["mass_scales"] if float(s) != 1.0]
+    L.append("| subject | controller | joint | " + " | ".join(f"×{float(s):g}" for s in scales) + " |")
+    L.append("|---|---|---|" + "---|" * len(scales))
+    for sid, by_ctrl in rob["subjects"].items():
+        for ctrl, by_scale in by_ctrl.items():
+            for j in ("hip", "knee"):
+                cells = []
+                for s in scales:
+                    e = by_scale.get(str(float(s))) or {}
+                    cell = fmt_pct((e.get("change_pct") or {}).get(j))
+                    if e.get("fell"):
+                        cell += " (fell)"
+                    cells.append(cell)
+                L.append(f"| {sid} | {ctrl} | {j} | " + " | ".join(cells) + " |")
+    L.append("")
+    L.append(f"The method reports less than +{METHOD['mass_robustness_max_increase_pct']['hip']:g} % (hip) and "
+             f"+{METHOD['mass_robustness_max_increase_pct']['knee']:g} % (knee) at ±5 % link mass.")
+    L.append("")
+    return L
+
+
+def figures_section(figs: Mapping[str, Any], out_dir: pathlib.Path) -> list[str]:
+    """The report's "Figures" section, links relative to ``out_dir``; empty without figures."""
+    if not figs:
+        return []
+    out_dir = pathlib.Path(out_dir)
+    L = ["## Figures", ""]
+    for name, p in figs.get("overall", {}).items():
+        if p:
+            L.append(f"### {name.replace('_', ' ')}")
+            L.append(f"![{name}]({_rel(p, out_dir)})")
             L.append("")
-    vid = results.get("video") or {}
-    if vid:
-        L.append("## Video")
+    for sid, by_name in figs.get("subjects", {}).items():
+        L.append(f"### subject {sid}")
+        for name, p in by_name.items():
+            if p:
+                L.append(f"![{sid} {name}]({_rel(p, out_dir)})")
         L.append("")
-        if vid.get("path"):
-            L.append(f"[{pathlib.Path(vid['path']).name}]({_rel(vid['path'], out_dir)}) ({vid.get('message', '')})")
-        else:
-            L.append(vid.get("message", "no video"))
-        L.append("")
-    L.append("## Protocol")
+    return L
+
+
+def video_section(vid: Mapping[str, Any], out_dir: pathlib.Path) -> list[str]:
+    """The report's "Video" section, a link relative to ``out_dir`` or the message why there is none; empty without."""
+    if not vid:
+        return []
+    out_dir = pathlib.Path(out_dir)
+    L = ["## Video", ""]
+    if vid.get("path"):
+        L.append(f"[{pathlib.Path(vid['path']).name}]({_rel(vid['path'], out_dir)}) ({vid.get('message', '')})")
+    else:
+        L.append(vid.get("message", "no video"))
     L.append("")
-    for k, v in P.items():
-        L.append(f"- `{k}`: {v}")
-    L.append("")
-    return "\n".join(L)
+    return L
+
+
+def protocol_section(protocol: Mapping[str, Any]) -> list[str]:
+    """The report's closing "Protocol" section: every protocol setting as a list item."""
+    return ["## Protocol", ""] + [f"- `{k}`: {v}" for k, v in protocol.items()] + [""]
 
 
 def perturbed_reset_text(reset: Mapping[str, Any]) -> str:

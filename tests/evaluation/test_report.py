@@ -155,3 +155,19 @@ def test_sampling_section_rows_and_counts():
     assert L[-2] == ("Policy below PD: 100 Hz, last physics step 0 of 2; 100 Hz, control-step mean 2 of 2; "
                      "500 Hz, every physics step 0 of 2.")
     assert sampling_section({"old": subj["old"]}) == []
+
+
+def test_markdown_is_its_sections_in_order(results, tmp_path):
+    """markdown() is the section functions concatenated; the optional sections are empty without their inputs."""
+    from gait_mjx.evaluation import report as R
+
+    assert R.generalisation_section({}) == [] and R.robustness_section({}) == [] and R.notes_section(None) == []
+    assert R.figures_section({}, tmp_path) == [] and R.video_section({}, tmp_path) == []
+    assert R.video_section({"message": "no ffmpeg"}, tmp_path) == ["## Video", "", "no ffmpeg", ""]
+    assert R.protocol_section({"dt": 0.01}) == ["## Protocol", "", "- `dt`: 0.01", ""]
+    subj = results["subjects"]
+    L = (R.intro_section(results) + R.headline_section(results) + R.notes_section(results.get("notes"))
+         + R.table2_section(subj) + R.sampling_section(subj) + R.record_section(subj) + R.per_leg_section(subj)
+         + R.generalisation_section(results["generalisation"]) + R.robustness_section(results["robustness"])
+         + R.protocol_section(results["protocol"]))
+    assert R.markdown(results, tmp_path) == "\n".join(L)
