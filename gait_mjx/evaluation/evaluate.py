@@ -171,6 +171,7 @@ def evaluate(
             )
     results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
     results["protocol"]["deterministic_reset"] = plan.reset == "deterministic"
+    results["protocol"]["physics_dt_s"] = float(env_cfg.sim.timestep_s)  # the PD law's rate (the sampling section names it)
     results["control"] = {k: v for k, v in dataclasses.asdict(env_cfg.control).items() if isinstance(v, (int, float, bool, str))}
     results["rig"] = rig_summary(env_cfg)
     pplan, hplan = perturbed_plan(plan), heldout_perturbed_plan(plan)

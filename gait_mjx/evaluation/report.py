@@ -80,7 +80,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
     L.extend(headline_section(results))
     L.extend(notes_section(results.get("notes")))
     L.extend(table2_section(subj))
-    L.extend(sampling_section(subj))
+    L.extend(sampling_section(subj, P))
     L.extend(record_section(subj))
     L.extend(per_leg_section(subj))
     L.extend(generalisation_section(results.get("generalisation") or {}))
@@ -459,21 +459,29 @@ def perturbed_section(rp: Mapping[str, Any]) -> list[str]:
     return L
 
 
-SAMPLING_NAMES = {"control_last": "100 Hz, last physics step (the tables')", "control_mean": "100 Hz, control-step mean",
-                  "physics": "500 Hz, every physics step"}
+def sampling_names(control_dt_s: float = 0.01, physics_dt_s: float = 0.002) -> dict[str, str]:
+    """The three samplings' column names, with their rates (an older metrics file, without ``physics_dt_s`` in its
+    protocol, was written at the 2 ms physics step of then)."""
+    c, p = f"{1 / control_dt_s:.0f} Hz", f"{1 / physics_dt_s:.0f} Hz"
+    return {"control_last": f"{c}, last physics step (the tables')", "control_mean": f"{c}, control-step mean",
+            "physics": f"{p}, every physics step"}
 
 
-def sampling_section(subj: Mapping[str, Any]) -> list[str]:
+
+def sampling_section(subj: Mapping[str, Any], protocol: Mapping[str, Any] | None = None) -> list[str]:
     """The report's "Torque rate by sampling" section: each subject's torque-rate RMS at the nominal mass sampled
     three ways (``torque_rate_by_sampling``), policy / PD / PD + ff, and per sampling in how many subjects the
-    policy's is below PD's. Empty when no walker has the extra samplings (an older metrics file)."""
-    rows, below = [], {k: [0, 0] for k in SAMPLING_NAMES}
+    policy's is below PD's; the rates named from ``protocol`` (``dt``, ``physics_dt_s``). Empty when no walker has
+    the extra samplings (an older metrics file)."""
+    P = protocol or {}
+    names = sampling_names(P.get("dt") or 0.01, P.get("physics_dt_s") or 0.002)
+    rows, below = [], {k: [0, 0] for k in names}
     for sid, s in subj.items():
         by = {c: ((s.get(c) or {}).get("torque_rate_by_sampling") or {}) for c in ("policy", "pd", "pd_ff")}
         if not any(by[c].get("physics") is not None for c in by):
             continue
         cells = []
-        for k in SAMPLING_NAMES:
+        for k in names:
             vals = [by[c].get(k) for c in ("policy", "pd", "pd_ff")]
             cells.append(" / ".join(fmt_num(v, 0) for v in vals))
             if vals[0] is not None and vals[1] is not None:
@@ -489,11 +497,11 @@ def sampling_section(subj: Mapping[str, Any]) -> list[str]:
              "samples fall). Beside it: the same of each control step's mean torque, and the rate at the physics rate "
              "itself (everything the motor is asked to do).")
     L.append("")
-    L.append("| subject | trained on | " + " | ".join(SAMPLING_NAMES.values()) + " |")
-    L.append("|---|---|" + "---|" * len(SAMPLING_NAMES))
+    L.append("| subject | trained on | " + " | ".join(names.values()) + " |")
+    L.append("|---|---|" + "---|" * len(names))
     L.extend(rows)
     L.append("")
-    L.append("Policy below PD: " + "; ".join(f"{SAMPLING_NAMES[k].split(' (')[0]} {b} of {n}" for k, (b, n) in below.items()) + ".")
+    L.append("Policy below PD: " + "; ".join(f"{names[k].split(' (')[0]} {b} of {n}" for k, (b, n) in below.items()) + ".")
     L.append("")
     return L
 

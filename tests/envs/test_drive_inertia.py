@@ -15,9 +15,10 @@ from gait_mjx.envs.walker_env import WalkerEnv
 from gait_mjx.envs.walker_model import WalkerModelConfig
 from gait_mjx.training.config import rehab_env_config
 
-# plain PD at the gains where the buzz was found (the named configs' until 2026-12-22: docs/envs.md)
-PD_ONLY = ["control.feedforward_iterations=0", "control.feedforward_adapt_per_cycle=0", "control.kp_hip=4800",
-           "control.kp_knee=3200", "control.kd_hip=40", "control.kd_knee=20"]
+# plain PD at the gains and the 500 Hz servo where the buzz was found (the named configs' until 2026-12-22: docs/envs.md)
+PD_ONLY = ["sim.timestep_s=0.002", "control.sensing_delay_steps=1", "control.feedforward_iterations=0",
+           "control.feedforward_adapt_per_cycle=0", "control.kp_hip=4800", "control.kp_knee=3200", "control.kd_hip=40",
+           "control.kd_knee=20"]
 
 
 def _env(extra=()):

@@ -171,3 +171,15 @@ def test_markdown_is_its_sections_in_order(results, tmp_path):
          + R.generalisation_section(results["generalisation"]) + R.robustness_section(results["robustness"])
          + R.protocol_section(results["protocol"]))
     assert R.markdown(results, tmp_path) == "\n".join(L)
+
+
+def test_sampling_section_names_the_protocol_rates():
+    from gait_mjx.evaluation.report import sampling_names, sampling_section
+
+    assert sampling_names(0.01, 0.001)["physics"] == "1000 Hz, every physics step"
+    assert sampling_names()["physics"] == "500 Hz, every physics step"  # an older metrics file: the 2 ms step of then
+    subj = {"a": {"trained_on": True, **{c: {"torque_rate_by_sampling": {"control_last": 1.0, "control_mean": 2.0, "physics": 3.0}}
+                                         for c in ("policy", "pd")}}}
+    L = sampling_section(subj, {"dt": 0.01, "physics_dt_s": 0.001})
+    assert any("1000 Hz, every physics step" in line for line in L)
+    assert not any("500 Hz" in line for line in L)
