@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pathlib
 import sys
 
@@ -29,10 +28,9 @@ def main(argv=None) -> int:
     ap.add_argument("--chatter-margin", type=float, default=S.CHATTER_MARGIN_FRAC)
     ap.add_argument("--out", default=None, metavar="FILE")
     args = ap.parse_args(argv)
-    if not (math.isfinite(args.chatter_bound) and args.chatter_bound > 0):
-        raise SystemExit(f"--chatter-bound {args.chatter_bound}: expected a finite torque rate > 0 (N*m/s)")
-    if not (math.isfinite(args.chatter_margin) and 0 <= args.chatter_margin < 1):
-        raise SystemExit(f"--chatter-margin {args.chatter_margin}: expected a fraction 0 <= FRAC < 1")
+    problem = S.chatter_rule_error(args.chatter_bound, args.chatter_margin)
+    if problem:
+        raise SystemExit(problem)
     rows, base = [], None
     for f in args.sweeps:
         try:

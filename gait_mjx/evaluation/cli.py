@@ -88,12 +88,11 @@ def check_numbers(args) -> None:
         raise ArgumentError(f"--videos {args.videos}: must be >= 0")
     if getattr(args, "perturbed_starts", 0) < 0:
         raise ArgumentError(f"--perturbed-starts {args.perturbed_starts}: the number of perturbed starts must be >= 0 (0 = off)")
-    bound = getattr(args, "chatter_bound", None)
-    if bound is not None and not (math.isfinite(bound) and bound > 0):
-        raise ArgumentError(f"--chatter-bound {bound}: the chatter bound must be a finite torque rate > 0 (N*m/s)")
-    margin = getattr(args, "chatter_margin", None)
-    if margin is not None and not (math.isfinite(margin) and 0 <= margin < 1):
-        raise ArgumentError(f"--chatter-margin {margin}: the margin is a fraction of the bound, 0 <= FRAC < 1")
+    from gait_mjx.evaluation.sweep import chatter_rule_error
+
+    problem = chatter_rule_error(getattr(args, "chatter_bound", None), getattr(args, "chatter_margin", None))
+    if problem:
+        raise ArgumentError(problem)
     for flag in ("kp_scales", "kd_scales"):
         for v in getattr(args, flag, None) or ():
             if not (math.isfinite(v) and v >= 0):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import pathlib
 from typing import Any, Callable
 
@@ -34,6 +35,16 @@ CHATTER_BOUND_NMPS = 2100.0  # 5 x 420 N*m/s, the bound first set on the tables'
 # A set qualifies only this fraction under the bound: at the edge of chatter the buzz's size depends on which walkers
 # share the vmapped program (the same gains read 2,018 and 2,144 N*m/s in two batches, 6 %; docs/envs.md)
 CHATTER_MARGIN_FRAC = 0.1
+
+
+def chatter_rule_error(chatter_bound_nmps: float | None, chatter_margin_frac: float | None) -> str | None:
+    """What is wrong with a gain rule's chatter bound or margin (None = not given, fine), as a one-line message naming
+    the option, or None when both are usable (``gait-mjx sweep`` and ``experiments/gain_rule.py`` refuse with it)."""
+    if chatter_bound_nmps is not None and not (math.isfinite(chatter_bound_nmps) and chatter_bound_nmps > 0):
+        return f"--chatter-bound {chatter_bound_nmps}: the chatter bound must be a finite torque rate > 0 (N*m/s)"
+    if chatter_margin_frac is not None and not (math.isfinite(chatter_margin_frac) and 0 <= chatter_margin_frac < 1):
+        return f"--chatter-margin {chatter_margin_frac}: the margin is a fraction of the bound, 0 <= FRAC < 1"
+    return None
 
 
 def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[str, Any]:

@@ -109,6 +109,17 @@ def test_chatter_bound_must_be_positive_and_the_margin_a_fraction():
             check_numbers(argparse.Namespace(**base, chatter_bound=None, chatter_margin=bad))
 
 
+def test_one_check_names_the_bad_chatter_option_for_the_cli_and_the_script():
+    from gait_mjx.evaluation.sweep import chatter_rule_error
+
+    assert chatter_rule_error(None, None) is None and chatter_rule_error(2100.0, 0.0) is None
+    assert chatter_rule_error(1.0, 0.999) is None
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        assert chatter_rule_error(bad, 0.1).startswith(f"--chatter-bound {bad}:")
+    for bad in (-0.1, 1.0, float("nan"), float("inf")):
+        assert chatter_rule_error(2100.0, bad).startswith(f"--chatter-margin {bad}:")
+
+
 def test_the_rule_on_sweeps_already_run_pools_files_of_one_base(tmp_path):
     from experiments import gain_rule as GR
 
@@ -127,3 +138,5 @@ def test_the_rule_on_sweeps_already_run_pools_files_of_one_base(tmp_path):
         GR.main([str(fa), str(fo)])
     with pytest.raises(SystemExit, match="--chatter-margin"):
         GR.main([str(fa), "--chatter-margin", "1"])
+    with pytest.raises(SystemExit, match="--chatter-bound"):
+        GR.main([str(fa), "--chatter-bound", "nan"])
