@@ -26,7 +26,9 @@ def register(subparsers) -> None:
     p.add_argument("--subjects", metavar="ID", nargs="+", help="subject ids of the reference file (default: all)")
     p.add_argument("--reference", metavar="FILE", help="reference file (default: the shipped assets/references/default.json)")
     p.add_argument("--run-dir", metavar="DIR", help="run folder (default: runs/<config>-<time>)")
-    p.add_argument("--minutes", type=float, metavar="M", help="wall-clock cap of this invocation; a checkpoint is left at the end")
+    p.add_argument("--minutes", type=float, metavar="M",
+                   help="wall-clock cap of this invocation's training loop, from its first epoch (the setup before it "
+                        "is not counted); a checkpoint is left at the end")
     p.add_argument("--per-subject", action="store_true", help="independent agents, one per subject, in one program")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue the run in --run-dir (error if there is none)")

@@ -26,7 +26,7 @@ class RunConfig:
     total_env_steps: int = 0  # per training; 0 = no step budget
     max_episodes: int = 10_000  # completed episodes per training (the method: up to 10,000)
     stop_return: float | None = None  # stop once the mean return of the last ddpg.episode_window episodes exceeds it
-    minutes: float = 0.0  # wall-clock cap of one invocation (0 = none; --minutes overrides)
+    minutes: float = 0.0  # wall-clock cap of one invocation's training loop, setup not counted (0 = none; --minutes overrides)
     log_every_epochs: int = 1
     checkpoint_every_epochs: int = 20
     keep_checkpoints: int = 3

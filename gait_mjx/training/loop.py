@@ -24,7 +24,7 @@ class Budget:
     max_episodes: int = 0  # completed episodes per training; 0 = none
     stop_return: float | None = None  # mean over the last `window` episodes
     window: int = 100
-    minutes: float = 0.0  # wall cap of this invocation; 0 = none
+    minutes: float = 0.0  # wall cap of this invocation's loop, from its first epoch (setup not counted); 0 = none
 
 
 class DivergedError(ValueError):
