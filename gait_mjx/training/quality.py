@@ -29,7 +29,11 @@ otherwise each training is a whole controller and the headline is the mean over 
 
 Per controller set: ``hip_rmse_rad`` / ``knee_rmse_rad`` = mean over subjects of each subject's mean
 per-cycle RMSE (the evaluation's ``overall``; NaN if a subject had no stable cycle), ``falls`` = number
-of subjects whose rollout fell. ``reached`` = hip <= target, knee <= target, no fall, all finite.
+of subjects whose rollout fell, ``torque_rate_rms`` = mean over subjects of the torque-rate RMS over the kept
+cycles (N*m/s, the evaluation's tables' sampling). ``reached`` = hip <= target, knee <= target, no fall, all
+finite (the torque rate is logged, not a target). And at every evaluation, from the plain-PD walkers of the same
+rollout: ``quality/smoother_than_pd``, how many of the ``quality/walkers`` subjects have a torque rate below plain
+PD's (the smoothness goal's count; per training for a sweep), whether or not PD's own numbers are logged then.
 """
 
 from __future__ import annotations
@@ -66,14 +70,30 @@ class QualityResult:
     slots: list[dict[str, Any]]  # per slot: training, subject_id, the walker_metrics dict
 
 
+def torque_rate_of(m: dict) -> float:
+    """A walker's torque-rate RMS over its kept cycles (N*m/s; ``walker_metrics``' ``torque_rate_rms["all"]``, the
+    evaluation's tables' sampling), NaN without kept cycles."""
+    v = (m.get("torque_rate_rms") or {}).get("all")
+    return math.nan if v is None else float(v)
+
+
 def overall(metrics: Sequence[dict]) -> dict[str, float]:
-    """Mean over walkers of each walker's mean per-cycle hip / knee RMSE (NaN if one has none), falls."""
+    """Mean over walkers of each walker's mean per-cycle hip / knee RMSE (NaN if one has none), falls, and the
+    mean of their torque-rate RMS (``torque_rate_of``; NaN if one has none)."""
     def mean_of(j):
         v = [m["rmse_rad"][j][0] if m["rmse_rad"][j] is not None else math.nan for m in metrics]
         return float(np.mean(v)) if v else math.nan
 
+    rates = [torque_rate_of(m) for m in metrics]
     return {"hip_rmse_rad": mean_of("hip"), "knee_rmse_rad": mean_of("knee"),
-            "falls": float(sum(bool(m["fell"]) for m in metrics))}
+            "falls": float(sum(bool(m["fell"]) for m in metrics)),
+            "torque_rate_rms": float(np.mean(rates)) if rates else math.nan}
+
+
+def smoother_than_pd(policy: Sequence[dict], pd: Sequence[dict]) -> float:
+    """How many walkers' torque-rate RMS is below plain PD's on the same walker (slot by slot; the smoothness goal's
+    count; a walker without kept cycles under either controller does not count)."""
+    return float(sum(torque_rate_of(a) < torque_rate_of(b) for a, b in zip(policy, pd)))
 
 
 def reached(q: dict[str, float], target: QualityTarget) -> bool:
@@ -225,14 +245,33 @@ class QualityProbe:
         same walkers (``quality_pd/*``, from the same rollout)."""
         t0 = time.monotonic()
         sig = self.signals(ts.actor_params, ts.normalizer)
-        q = self.summarize(self.metrics(sig), "quality", 0.0)
+        mets = self.metrics(sig)
+        q = self.summarize(mets, "quality", 0.0)
+        # plain PD runs in the same rollout (the action masked), so its walkers are always there to compare with
+        mets_pd = self.metrics(sig, len(self.slots))
+        self._count_smoother(q, mets, mets_pd)
         if pd:
-            q_pd = self.summarize(self.metrics(sig, len(self.slots)), "quality_pd", 0.0)
+            q_pd = self.summarize(mets_pd, "quality_pd", 0.0)
             q.record.update(q_pd.record)
             q.per_training.update(q_pd.per_training)
         q.record.pop("quality_pd/eval_s", None)
         q.record["quality/eval_s"] = time.monotonic() - t0
         return q
+
+    def _count_smoother(self, q: QualityResult, mets: list[dict], mets_pd: list[dict]) -> None:
+        """``quality/smoother_than_pd``: walkers whose torque-rate RMS is below plain PD's (``smoother_than_pd``), of
+        ``quality/walkers``; per training too where ``summarize`` gives per-training lists (the headline then the
+        mean over trainings, as for the RMSE)."""
+        T = self.num_trainings
+        if T > 1 and not self.pooled:
+            idx = [[i for i, s in enumerate(self.slots) if s["training"] == t] for t in range(T)]
+            per = [smoother_than_pd([mets[i] for i in ix], [mets_pd[i] for i in ix]) for ix in idx]
+            q.per_training["quality/smoother_than_pd"] = per
+            q.record["quality/smoother_than_pd"] = float(np.mean(per))
+            q.record["quality/walkers"] = float(len(idx[0]))
+        else:
+            q.record["quality/smoother_than_pd"] = smoother_than_pd(mets, mets_pd)
+            q.record["quality/walkers"] = float(len(mets))
 
     def summarize(self, mets: list[dict], prefix: str = "quality", eval_s: float = 0.0) -> QualityResult:
         T = self.num_trainings
@@ -240,25 +279,26 @@ class QualityProbe:
         sets = [overall(mets)] if (self.pooled or T == 1) else [overall(b) for b in by_t]
         head = {"hip_rmse_rad": float(np.mean([q["hip_rmse_rad"] for q in sets])),
                 "knee_rmse_rad": float(np.mean([q["knee_rmse_rad"] for q in sets])),
-                "falls": float(sum(q["falls"] for q in sets))}
+                "falls": float(sum(q["falls"] for q in sets)),
+                "torque_rate_rms": float(np.mean([q["torque_rate_rms"] for q in sets]))}
         ok = [reached(q, self.target) for q in sets]
         rec = {f"{prefix}/{k}": v for k, v in head.items()}
         rec[f"{prefix}/reached"] = float(all(ok)) if self.target.active else 0.0
         rec[f"{prefix}/eval_s"] = float(eval_s)
         per: dict[str, list[float]] = {}
         if T > 1 and not self.pooled:
-            for k in ("hip_rmse_rad", "knee_rmse_rad", "falls"):
+            for k in ("hip_rmse_rad", "knee_rmse_rad", "falls", "torque_rate_rms"):
                 per[f"{prefix}/{k}"] = [q[k] for q in sets]
             per[f"{prefix}/reached"] = [float(x) for x in ok]
         # per subject: over the trainings that evaluate it (mean; falls summed)
         for sid in dict.fromkeys(s["subject_id"] for s in self.slots):
             ms = [m for m, s in zip(mets, self.slots) if s["subject_id"] == sid]
             q = overall(ms)
-            for k in ("hip_rmse_rad", "knee_rmse_rad"):
+            for k in ("hip_rmse_rad", "knee_rmse_rad", "torque_rate_rms"):
                 rec[f"{prefix}/{sid}/{k}"] = q[k]
             rec[f"{prefix}/{sid}/fell"] = q["falls"]
             if T > 1 and not self.pooled:
-                for k in ("hip_rmse_rad", "knee_rmse_rad"):
+                for k in ("hip_rmse_rad", "knee_rmse_rad", "torque_rate_rms"):
                     per[f"{prefix}/{sid}/{k}"] = [overall([m])[k] for m in ms]
                 per[f"{prefix}/{sid}/fell"] = [overall([m])["falls"] for m in ms]
         slots = [{**s, "metrics": m} for s, m in zip(self.slots, mets)]

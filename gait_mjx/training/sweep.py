@@ -14,7 +14,7 @@ Each program is a run folder ``RUN_DIR/program_<i>/`` (config.json, reference.js
 ``per_training`` lists, TensorBoard, checkpoints) trained by the usual loop with the in-training quality
 check (``run.eval_every_epochs``; each member is evaluated on all subjects). The sweep writes
 ``RUN_DIR/sweep.json`` and ``sweep.md`` (one row per member: its values, seed, quality reached, time to
-the quality target, final return) and ``sweep_quality.png`` (hip and knee RMSE of every member against
+the quality target, final return, final torque-rate RMS and how many subjects are smoother than plain PD) and ``sweep_quality.png`` (hip and knee RMSE of every member against
 wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
 and that each program's training state fits the device's memory.
 
@@ -197,7 +197,9 @@ def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0
 
                 curve.append({"time_s": float(r.get("quality/wall_s", r.get("wall_s", math.nan))) + float(r.get("setup_s", 0.0)),
                               "env_steps": r.get("env_steps"), "hip_rmse_rad": val("quality/hip_rmse_rad"),
-                              "knee_rmse_rad": val("quality/knee_rmse_rad"), "falls": val("quality/falls")})
+                              "knee_rmse_rad": val("quality/knee_rmse_rad"), "falls": val("quality/falls"),
+                              "torque_rate_rms": val("quality/torque_rate_rms"),
+                              "smoother_than_pd": val("quality/smoother_than_pd"), "walkers": val("quality/walkers")})
             last = recs[-1] if recs else {}
             per = last.get("per_training") or {}
             ret = per["episode_return"][m.index] if (T > 1 and "episode_return" in per) else last.get("episode_return")
@@ -217,6 +219,14 @@ def _fmt(v, nd=4):
     return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
 
 
+def _smoother(point: dict) -> str:
+    """'n of w' subjects below plain PD's torque rate at a quality point (runs logged before the count: '-')."""
+    n, w = point.get("smoother_than_pd"), point.get("walkers")
+    if n is None or w is None or not (math.isfinite(n) and math.isfinite(w)):
+        return "-"
+    return f"{n:g} of {w:g}"
+
+
 def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra: dict) -> tuple[pathlib.Path, pathlib.Path]:
     def clean(x):
         if isinstance(x, float) and not math.isfinite(x):
@@ -232,14 +242,14 @@ def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra
     lines = ["# Sweep", "", f"keys: {', '.join(plan.keys) or '(seeds only)'}; seeds {list(plan.seeds)}; "
              f"target hip <= 0.028, knee <= 0.035 rad, no fall", "",
              "| program | member | " + " | ".join(plan.keys) + " | seed | hip RMSE (final) | knee RMSE (final) | falls | "
-             "best hip / knee | time to quality (s) | return |",
-             "|---" * (len(plan.keys) + 9) + "|"]
+             "best hip / knee | time to quality (s) | return | torque-rate RMS (final, N*m/s) | smoother than plain PD (final) |",
+             "|---" * (len(plan.keys) + 11) + "|"]
     for r in rows:
         f, b = r["final"] or {}, r["best"] or {}
         lines.append(f"| {r['program']} | {r['member']} | " + " | ".join(str(r["values"][k]) for k in plan.keys)
                      + f" | {r['seed']} | {_fmt(f.get('hip_rmse_rad'))} | {_fmt(f.get('knee_rmse_rad'))} | {_fmt(f.get('falls'), 0)} | "
                      f"{_fmt(b.get('hip_rmse_rad'))} / {_fmt(b.get('knee_rmse_rad'))} | {_fmt(r['time_to_quality_s'], 1)} | "
-                     f"{_fmt(r['final_episode_return'], 1)} |")
+                     f"{_fmt(r['final_episode_return'], 1)} | {_fmt(f.get('torque_rate_rms'), 1)} | {_smoother(f)} |")
     md = run_dir / "sweep.md"
     md.write_text("\n".join(lines) + "\n")
     return md, js

@@ -68,6 +68,30 @@ def test_probe_equals_gait_mjx_eval_for_the_same_actor(setup):
     assert probe._program._cache_size() == 1
 
 
+def test_every_evaluation_counts_the_subjects_smoother_than_plain_pd(setup):
+    from gait_mjx.training.quality import smoother_than_pd, torque_rate_of
+
+    *_, probe, ts = setup
+    q = probe.evaluate(ts)
+    pol = [s["metrics"] for s in q.slots]
+    assert q.record["quality/walkers"] == 2.0
+    rates = [torque_rate_of(m) for m in pol]
+    if all(np.isfinite(rates)):
+        np.testing.assert_allclose(q.record["quality/torque_rate_rms"], np.mean(rates), rtol=1e-12)
+    for sid, m in zip(("synA", "synB"), pol):
+        assert q.record[f"quality/{sid}/torque_rate_rms"] == torque_rate_of(m) or np.isnan(torque_rate_of(m))
+    pd_rates = [q.record[f"quality_pd/{sid}/torque_rate_rms"] for sid in ("synA", "synB")]
+    assert all(np.isfinite(pd_rates)) and all(r > 0 for r in pd_rates)  # plain PD keeps its cycles here
+    expect = sum(a < b for a, b in zip(rates, pd_rates))
+    assert q.record["quality/smoother_than_pd"] == float(expect)
+    # the count without PD's own numbers in the record is the same (PD runs in the rollout either way)
+    assert probe.evaluate(ts, pd=False).record["quality/smoother_than_pd"] == float(expect)
+    # the count itself: slot by slot, strictly below, a walker without cycles never counts
+    rough, calm, none = {"torque_rate_rms": {"all": 900.0}}, {"torque_rate_rms": {"all": 800.0}}, {"torque_rate_rms": {"all": None}}
+    assert smoother_than_pd([calm, rough, calm], [rough, calm, calm]) == 1.0
+    assert smoother_than_pd([none, calm], [rough, none]) == 0.0
+
+
 def test_target_reached_needs_both_joints_and_no_fall():
     t = QualityTarget(0.028, 0.035)
     assert reached({"hip_rmse_rad": 0.02, "knee_rmse_rad": 0.03, "falls": 0.0}, t)

@@ -106,3 +106,13 @@ def test_table_and_figure_from_program_logs(tmp_path):
     md, js = write_tables(tmp_path, plan, rows, {})
     assert "ddpg.critic_lr" in md.read_text() and json.loads(js.read_text())["members"][1]["values"]["ddpg.critic_lr"] == 3e-3
     assert plot_quality(tmp_path, plan, rows).is_file()
+    assert md.read_text().splitlines()[-1].endswith("| - | - |")  # a log from before the torque-rate count
+
+    # each member's torque rate and its count of subjects smoother than plain PD, from its per-training lists
+    recs[0]["per_training"].update({"quality/torque_rate_rms": [812.5, 790.25], "quality/smoother_than_pd": [4.0, 5.0]})
+    recs[0].update({"quality/walkers": 5.0, "quality/smoother_than_pd": 4.5})
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    rows = member_rows(plan, [d])
+    assert [(r["final"]["torque_rate_rms"], r["final"]["smoother_than_pd"]) for r in rows] == [(812.5, 4.0), (790.25, 5.0)]
+    md, _ = write_tables(tmp_path, plan, rows, {})
+    assert [ln.split("|")[-3:-1] for ln in md.read_text().splitlines()[-2:]] == [[" 812.5 ", " 4 of 5 "], [" 790.2 ", " 5 of 5 "]]
