@@ -219,6 +219,10 @@ def _fmt(v, nd=4):
     return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
 
 
+def _row(cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
 def _smoother(point: dict) -> str:
     """'n of w' subjects below plain PD's torque rate at a quality point (runs logged before the count: '-')."""
     n, w = point.get("smoother_than_pd"), point.get("walkers")
@@ -241,15 +245,17 @@ def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra
     js.write_text(json.dumps(clean({"keys": list(plan.keys), "seeds": list(plan.seeds), **extra, "members": rows}), indent=2))
     lines = ["# Sweep", "", f"keys: {', '.join(plan.keys) or '(seeds only)'}; seeds {list(plan.seeds)}; "
              f"target hip <= 0.028, knee <= 0.035 rad, no fall", "",
-             "| program | member | " + " | ".join(plan.keys) + " | seed | hip RMSE (final) | knee RMSE (final) | falls | "
-             "best hip / knee | time to quality (s) | return | torque-rate RMS (final, N*m/s) | smoother than plain PD (final) |",
-             "|---" * (len(plan.keys) + 11) + "|"]
+             _row(["program", "member", *plan.keys, "seed", "hip RMSE (final)", "knee RMSE (final)", "falls",
+                   "best hip / knee", "time to quality (s)", "return", "torque-rate RMS (final, N*m/s)",
+                   "smoother than plain PD (final)"]),
+             "|---" * (len(plan.keys) + 11) + "|"]  # a seeds-only sweep has no key columns
     for r in rows:
         f, b = r["final"] or {}, r["best"] or {}
-        lines.append(f"| {r['program']} | {r['member']} | " + " | ".join(str(r["values"][k]) for k in plan.keys)
-                     + f" | {r['seed']} | {_fmt(f.get('hip_rmse_rad'))} | {_fmt(f.get('knee_rmse_rad'))} | {_fmt(f.get('falls'), 0)} | "
-                     f"{_fmt(b.get('hip_rmse_rad'))} / {_fmt(b.get('knee_rmse_rad'))} | {_fmt(r['time_to_quality_s'], 1)} | "
-                     f"{_fmt(r['final_episode_return'], 1)} | {_fmt(f.get('torque_rate_rms'), 1)} | {_smoother(f)} |")
+        lines.append(_row([r["program"], r["member"], *(r["values"][k] for k in plan.keys), r["seed"],
+                           _fmt(f.get("hip_rmse_rad")), _fmt(f.get("knee_rmse_rad")), _fmt(f.get("falls"), 0),
+                           f"{_fmt(b.get('hip_rmse_rad'))} / {_fmt(b.get('knee_rmse_rad'))}",
+                           _fmt(r["time_to_quality_s"], 1), _fmt(r["final_episode_return"], 1),
+                           _fmt(f.get("torque_rate_rms"), 1), _smoother(f)]))
     md = run_dir / "sweep.md"
     md.write_text("\n".join(lines) + "\n")
     return md, js

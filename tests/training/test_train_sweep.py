@@ -116,3 +116,11 @@ def test_table_and_figure_from_program_logs(tmp_path):
     assert [(r["final"]["torque_rate_rms"], r["final"]["smoother_than_pd"]) for r in rows] == [(812.5, 4.0), (790.25, 5.0)]
     md, _ = write_tables(tmp_path, plan, rows, {})
     assert [ln.split("|")[-3:-1] for ln in md.read_text().splitlines()[-2:]] == [[" 812.5 ", " 4 of 5 "], [" 790.2 ", " 5 of 5 "]]
+    table = [ln for ln in md.read_text().splitlines() if ln.startswith("|")]
+    assert len({ln.count("|") for ln in table}) == 1  # header, separator and rows have as many cells
+
+    # a seeds-only sweep (no keys): no empty key column, every line as many cells
+    seeds = plan_sweep(cfg, [], seeds=2)
+    md, _ = write_tables(tmp_path, seeds, member_rows(seeds, [d]), {})
+    table = [ln for ln in md.read_text().splitlines() if ln.startswith("|")]
+    assert len({ln.count("|") for ln in table}) == 1 and "|  |" not in table[0]
