@@ -260,6 +260,13 @@ def _ms(values: np.ndarray) -> list[float]:
     return [float(m), float(s)]
 
 
+def torque_rate_all(m: Mapping[str, Any]) -> float | None:
+    """The all-joint torque-rate RMS (N*m/s, the tables' sampling) of a ``walker_metrics`` dict, None without
+    kept cycles (or in a metrics dict that has none)."""
+    v = (m.get("torque_rate_rms") or {}).get("all")
+    return None if v is None else float(v)
+
+
 def walker_metrics(
     signals: Mapping[str, np.ndarray],
     dt: float,

@@ -22,7 +22,7 @@ import math
 import pathlib
 from typing import Any, Mapping
 
-from gait_mjx.evaluation.metrics import METHOD, TRACKED
+from gait_mjx.evaluation.metrics import METHOD, TRACKED, torque_rate_all
 from gait_mjx.io_atomic import json_safe, write_text
 
 FORMAT = "gait_mjx.eval/1"
@@ -232,7 +232,7 @@ def table2_section(subjects: Mapping[str, Any]) -> list[str]:
             r = m.get("rmse_rad") or {}
             d = m.get("rmse_deg") or {}
             mx = m.get("max_error_rad") or {}
-            tr = (m.get("torque_rate_rms") or {}).get("all")
+            tr = torque_rate_all(m)
             spd = m.get("speed_mps")
             ref_spd = (s.get("reference") or {}).get("speed_mps")
             fell = "yes at %.2f s" % m["fall_time_s"] if m.get("fell") else "no"
@@ -465,7 +465,6 @@ def sampling_names(control_dt_s: float = 0.01, physics_dt_s: float = 0.002) -> d
     c, p = f"{1 / control_dt_s:.0f} Hz", f"{1 / physics_dt_s:.0f} Hz"
     return {"control_last": f"{c}, last physics step (the tables')", "control_mean": f"{c}, control-step mean",
             "physics": f"{p}, every physics step"}
-
 
 
 def sampling_section(subj: Mapping[str, Any], protocol: Mapping[str, Any] | None = None) -> list[str]:

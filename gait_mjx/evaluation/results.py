@@ -160,8 +160,7 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
                     continue
                 rng[k] = [min(rng[k][0], v[0]), max(rng[k][1], v[1])] if k in rng else list(v)
         o["torque_range_nm"] = rng
-        rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]
-        rates = [r for r in rates if r is not None]
+        rates = [r for r in map(M.torque_rate_all, ms) if r is not None]
         o["torque_rate_rms"] = float(np.mean(rates)) if rates else None
         eff = [m.get("effort_nm2") for m in ms if m.get("effort_nm2") is not None]
         o["effort_nm2"] = float(np.mean(eff)) if eff else None
@@ -278,8 +277,8 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
             vals = [_rmse_pair(m, j) for m in ms]
             e["rmse_per_start_rad"][j] = vals
             e["rmse_mean_rad"][j], e["rmse_sd_rad"][j] = _mean_sd_over_starts(vals)
-        rates = [(m.get("torque_rate_rms") or {}).get("all") for m in ms]  # N*m/s; None: no stable cycle
-        e["torque_rate_rms_per_start"] = [None if r is None else float(r) for r in rates]
+        rates = [M.torque_rate_all(m) for m in ms]  # N*m/s; None: no stable cycle
+        e["torque_rate_rms_per_start"] = rates
         e["torque_rate_rms_mean"], e["torque_rate_rms_sd"] = _mean_sd_over_starts(rates)
         e["falls"] = sum(1 for m in ms if m.get("fell"))
         e["no_cycles"] = sum(1 for m in ms if not (m.get("cycles") or {}).get("kept"))

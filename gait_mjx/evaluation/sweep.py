@@ -72,7 +72,7 @@ def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[st
                 "rmse_rad": m.get("rmse_rad"),
                 "max_error_rad": m.get("max_error_rad"),
                 "torque_range_nm": m.get("torque_range_nm"),
-                "torque_rate_rms": (m.get("torque_rate_rms") or {}).get("all"),
+                "torque_rate_rms": M.torque_rate_all(m),
                 "torque_rate_by_sampling": m.get("torque_rate_by_sampling"),
                 "effort_nm2": m.get("effort_nm2"),
                 "speed_mps": m.get("speed_mps"),

@@ -45,7 +45,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from gait_mjx.evaluation.metrics import CycleConfig, walker_metrics
+from gait_mjx.evaluation.metrics import CycleConfig, torque_rate_all, walker_metrics
 
 SIGNALS = ("q", "q_ref", "torque_nm", "foot_contact", "done", "forward_velocity_mps")
 
@@ -71,10 +71,10 @@ class QualityResult:
 
 
 def torque_rate_of(m: dict) -> float:
-    """A walker's torque-rate RMS over its kept cycles (N*m/s; ``walker_metrics``' ``torque_rate_rms["all"]``, the
-    evaluation's tables' sampling), NaN without kept cycles."""
-    v = (m.get("torque_rate_rms") or {}).get("all")
-    return math.nan if v is None else float(v)
+    """A walker's torque-rate RMS over its kept cycles (``metrics.torque_rate_all``), NaN without kept cycles (as the
+    probe's RMSE)."""
+    v = torque_rate_all(m)
+    return math.nan if v is None else v
 
 
 def overall(metrics: Sequence[dict]) -> dict[str, float]:
@@ -258,25 +258,26 @@ class QualityProbe:
         q.record["quality/eval_s"] = time.monotonic() - t0
         return q
 
+    def controller_sets(self) -> list[list[int]]:
+        """The slot indices of each controller set: all slots for one training or pooled per-subject trainings,
+        else one list per training (whose numbers then also go under ``per_training``)."""
+        if self.pooled or self.num_trainings == 1:
+            return [list(range(len(self.slots)))]
+        return [[i for i, s in enumerate(self.slots) if s["training"] == t] for t in range(self.num_trainings)]
+
     def _count_smoother(self, q: QualityResult, mets: list[dict], mets_pd: list[dict]) -> None:
         """``quality/smoother_than_pd``: walkers whose torque-rate RMS is below plain PD's (``smoother_than_pd``), of
-        ``quality/walkers``; per training too where ``summarize`` gives per-training lists (the headline then the
-        mean over trainings, as for the RMSE)."""
-        T = self.num_trainings
-        if T > 1 and not self.pooled:
-            idx = [[i for i, s in enumerate(self.slots) if s["training"] == t] for t in range(T)]
-            per = [smoother_than_pd([mets[i] for i in ix], [mets_pd[i] for i in ix]) for ix in idx]
+        ``quality/walkers``, per controller set (the headline the mean over sets, as for the RMSE)."""
+        sets = self.controller_sets()
+        per = [smoother_than_pd([mets[i] for i in ix], [mets_pd[i] for i in ix]) for ix in sets]
+        q.record["quality/smoother_than_pd"] = float(np.mean(per))
+        q.record["quality/walkers"] = float(len(sets[0]))
+        if len(sets) > 1:
             q.per_training["quality/smoother_than_pd"] = per
-            q.record["quality/smoother_than_pd"] = float(np.mean(per))
-            q.record["quality/walkers"] = float(len(idx[0]))
-        else:
-            q.record["quality/smoother_than_pd"] = smoother_than_pd(mets, mets_pd)
-            q.record["quality/walkers"] = float(len(mets))
 
     def summarize(self, mets: list[dict], prefix: str = "quality", eval_s: float = 0.0) -> QualityResult:
-        T = self.num_trainings
-        by_t = [[m for m, s in zip(mets, self.slots) if s["training"] == t] for t in range(T)]
-        sets = [overall(mets)] if (self.pooled or T == 1) else [overall(b) for b in by_t]
+        sets = [overall([mets[i] for i in ix]) for ix in self.controller_sets()]
+        multi = len(sets) > 1  # several trainings, each its own controller set: per-training lists too
         head = {"hip_rmse_rad": float(np.mean([q["hip_rmse_rad"] for q in sets])),
                 "knee_rmse_rad": float(np.mean([q["knee_rmse_rad"] for q in sets])),
                 "falls": float(sum(q["falls"] for q in sets)),
@@ -286,7 +287,7 @@ class QualityProbe:
         rec[f"{prefix}/reached"] = float(all(ok)) if self.target.active else 0.0
         rec[f"{prefix}/eval_s"] = float(eval_s)
         per: dict[str, list[float]] = {}
-        if T > 1 and not self.pooled:
+        if multi:
             for k in ("hip_rmse_rad", "knee_rmse_rad", "falls", "torque_rate_rms"):
                 per[f"{prefix}/{k}"] = [q[k] for q in sets]
             per[f"{prefix}/reached"] = [float(x) for x in ok]
@@ -297,7 +298,7 @@ class QualityProbe:
             for k in ("hip_rmse_rad", "knee_rmse_rad", "torque_rate_rms"):
                 rec[f"{prefix}/{sid}/{k}"] = q[k]
             rec[f"{prefix}/{sid}/fell"] = q["falls"]
-            if T > 1 and not self.pooled:
+            if multi:
                 for k in ("hip_rmse_rad", "knee_rmse_rad", "torque_rate_rms"):
                     per[f"{prefix}/{sid}/{k}"] = [overall([m])[k] for m in ms]
                 per[f"{prefix}/{sid}/fell"] = [overall([m])["falls"] for m in ms]

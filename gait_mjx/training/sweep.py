@@ -14,8 +14,8 @@ Each program is a run folder ``RUN_DIR/program_<i>/`` (config.json, reference.js
 ``per_training`` lists, TensorBoard, checkpoints) trained by the usual loop with the in-training quality
 check (``run.eval_every_epochs``; each member is evaluated on all subjects). The sweep writes
 ``RUN_DIR/sweep.json`` and ``sweep.md`` (one row per member: its values, seed, quality reached, time to
-the quality target, final return, final torque-rate RMS and how many subjects are smoother than plain PD) and ``sweep_quality.png`` (hip and knee RMSE of every member against
-wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
+the quality target, final return, final torque-rate RMS and how many subjects are smoother than plain PD)
+and ``sweep_quality.png`` (hip and knee RMSE of every member against wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
 and that each program's training state fits the device's memory.
 
 On several devices (``--devices N``, default all) each program's trainings are spread over groups of
