@@ -24,14 +24,18 @@ p_residual  sum_i a_i^2 (size of the residual action)              1            
 p_trate     sum_i ((tau_i - tau_prev_i) / dt)^2 (applied torque   (N*m/s)^2    0 (off)
             rate between control steps, at the last physics step: what the evaluation's torque-rate RMS
             measures, PD + feedforward + residual together)
+p_trate_    sum_i mean_j ((tau_ij - tau_i,j-1) / dt_phys)^2 (the   (N*m/s)^2    0 (off)
+physics     applied torque's rate at every physics step j of the control step: what the evaluation's
+            physics-rate sampling measures, a buzz faster than the control rate included)
 =========== ===================================================== ============ =========================
 
-``r_track``, ``p_smooth``, ``p_residual`` and ``p_trate`` are not in Eq. 27: a bounded tracking bonus (its gradient does
+``r_track``, ``p_smooth``, ``p_residual``, ``p_trate`` and ``p_trate_physics`` are not in Eq. 27: a bounded tracking bonus (its gradient does
 not vanish near zero error the way a quadratic's does relative to the other terms, and a large error cannot
 swamp the return), a penalty on how fast the residual changes (the method's smoothness claim), and one on
 how large it is (residual RL's usual regulariser: the residual departs from PD only where that pays), and
 one on the rate of the whole applied torque (the evaluation's smoothness metric itself: PD's own torque
-changes are in it, so the policy is charged for the PD torque its motion causes). All
+changes are in it, so the policy is charged for the PD torque its motion causes), and the same at the physics
+rate (the delayed PD loop's buzz, which the control-rate samples alias, included). All
 are off by default; the named configs set them (``gait_mjx.training.config.rehab_env_config``).
 
 Scale of a 10 s episode (1000 steps at 100 Hz): a perfect tracker that walks at the subject's speed
@@ -50,14 +54,16 @@ import jax
 import jax.numpy as jnp
 
 TERMS = ("r_speed", "p_trunk", "r_survival", "p_zhip", "p_za", "p_pd", "p_effort", "r_track", "p_smooth", "p_residual",
-         "p_trate")
+         "p_trate", "p_trate_physics")
 SIGNS = {"r_speed": 1.0, "p_trunk": -1.0, "r_survival": 1.0, "p_zhip": -1.0, "p_za": -1.0, "p_pd": -1.0, "p_effort": -1.0,
-         "r_track": 1.0, "p_smooth": -1.0, "p_residual": -1.0, "p_trate": -1.0}
+         "r_track": 1.0, "p_smooth": -1.0, "p_residual": -1.0, "p_trate": -1.0,
+         "p_trate_physics": -1.0}
 
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
-    """Rate scales (per second) of the seven Eq. 27 terms and the extra ones (r_track, p_smooth, p_residual, p_trate), and their tolerances."""
+    """Rate scales (per second) of the seven Eq. 27 terms and the extra ones (r_track, p_smooth, p_residual, p_trate,
+    p_trate_physics), and their tolerances."""
 
     r_speed: float = 20.0
     p_trunk: float = 20.0
@@ -70,6 +76,7 @@ class RewardConfig:
     p_smooth: float = 0.0
     p_residual: float = 0.0
     p_trate: float = 0.0
+    p_trate_physics: float = 0.0
     speed_sigma_mps: float = 0.3
     track_sigma_rad: float = 0.05
 
@@ -128,6 +135,12 @@ def p_residual(action: jax.Array) -> jax.Array:
 def p_trate(torque: jax.Array, prev_torque: jax.Array, dt: float) -> jax.Array:
     """Applied-torque rate: sum of squared (tau - tau_prev) / dt between control steps ((N*m/s)^2)."""
     return jnp.sum(jnp.square((torque - prev_torque) / dt), axis=-1)
+
+
+def p_trate_physics(rate_sq: jax.Array) -> jax.Array:
+    """Applied-torque rate at the physics rate ((N*m/s)^2): the sum over joints of ``rate_sq`` [..., n], each joint's
+    mean over the control step's physics steps of the squared rate (``walker_env.physics_rate_sq``)."""
+    return jnp.sum(rate_sq, axis=-1)
 
 
 def p_effort(torque: jax.Array) -> jax.Array:

@@ -756,6 +756,7 @@ class WalkerEnv(Env):
 
         L = self.layout
         ankle_z = d.site_xpos[L.ankle_sites, 2]
+        rate_sq_physics = physics_rate_sq(taus, state.info["torque"], self._phys_dt)
         raw = {
             "r_speed": R.r_speed(d.qvel[0], sys.ref.speed_mps, cfg.reward.speed_sigma_mps),
             "p_trunk": R.p_trunk(d.qpos[2]),
@@ -769,6 +770,7 @@ class WalkerEnv(Env):
             "p_residual": R.p_residual(action),
             # 0 on an episode's first step: reset's torque is exactly zero (no previous control step)
             "p_trate": jnp.where(jnp.any(state.info["torque"] != 0.0), R.p_trate(tau_last, state.info["torque"], self._dt), 0.0),
+            "p_trate_physics": R.p_trate_physics(rate_sq_physics),
         }
         reward, parts = R.combine(raw, cfg.reward, self._dt)
         obs = self._obs(sys, d, phase, action)
@@ -779,7 +781,7 @@ class WalkerEnv(Env):
         info = dict(state.info)
         info.update(
             phase=phase, prev_action=action, torque=tau_last, torque_mean=jnp.mean(taus, axis=0),
-            torque_rate_sq_physics=physics_rate_sq(taus, state.info["torque"], self._phys_dt),
+            torque_rate_sq_physics=rate_sq_physics,
             carriage_force=jnp.asarray(self.carriage_force(sys, d.qpos, d.qvel, d.time), jnp.float32),
             q_ref=rs.q.astype(jnp.float32), dq_ref=rs.dq.astype(jnp.float32),
         )

@@ -32,7 +32,8 @@ def test_perfect_tracker_episode_scale():
     """A walker exactly on the reference at the subject's speed for 10 s at 100 Hz, with ~30 N*m rms torques."""
     cfg = R.RewardConfig()
     raw = {"r_speed": 1.0, "p_trunk": 0.0, "r_survival": 1.0, "p_zhip": 0.0, "p_za": 0.0, "p_pd": 0.0,
-           "p_effort": 4 * 30.0**2, "r_track": 1.0, "p_smooth": 0.0, "p_residual": 0.0, "p_trate": 0.0}
+           "p_effort": 4 * 30.0**2, "r_track": 1.0, "p_smooth": 0.0, "p_residual": 0.0, "p_trate": 0.0,
+           "p_trate_physics": 0.0}
     per_step, _ = R.combine({k: jnp.float32(v) for k, v in raw.items()}, cfg, dt=0.01)
     episode = 1000 * float(per_step)
     assert 380 < episode < 400  # well above the method's stopping threshold of 250
@@ -53,3 +54,5 @@ def test_p_trate_is_the_applied_torque_rate():
     tau, prev = jnp.array([10.0, -5.0, 0.0, 2.0]), jnp.array([9.0, -5.0, 1.0, 2.0])
     assert float(R.p_trate(tau, prev, 0.01)) == pytest.approx(2 * 100.0**2, rel=1e-5)  # two joints at 100 N*m/s
     assert float(R.p_trate(tau, tau, 0.01)) == 0.0
+    rate_sq = jnp.array([[4.0, 0.0, 1.0, 5.0], [1.0, 1.0, 1.0, 1.0]])  # [batch, joints]: each joint's mean squared rate
+    np.testing.assert_allclose(np.asarray(R.p_trate_physics(rate_sq)), [10.0, 4.0])

@@ -215,3 +215,19 @@ def test_randomization_fn_accepts_brax_trainer_rng(env):
     assert np.asarray(sys_v.mass_scale).shape == (12,)
     sys_8, _ = fn(env.sys)
     assert np.asarray(sys_8.mass_scale).shape == (BATCH,)
+
+
+def test_torque_rate_penalties_charge_the_signals_the_evaluation_reads(subjects):
+    """p_trate_physics charges exactly the physics-rate signal the evaluation's "physics" sampling reads
+    (info torque_rate_sq_physics, summed over joints), p_trate the last torques' control-rate difference."""
+    cfg = dataclasses.replace(default_env_config(), reward=R.RewardConfig(p_trate=1e-6, p_trate_physics=2e-6))
+    e = WalkerEnv(cfg, subjects[:1])
+    reset, step = jax.jit(e.reset), jax.jit(e.step)
+    s1 = step(reset(jax.random.PRNGKey(5)), jnp.zeros(4))
+    s2 = step(s1, jnp.full(4, 0.5))
+    for s in (s1, s2):
+        want = -2e-6 * e.dt * float(np.sum(np.asarray(s.info["torque_rate_sq_physics"], np.float64)))
+        assert want < 0 and float(s.metrics["reward/p_trate_physics"]) == pytest.approx(want, rel=1e-5)
+    rate = (np.asarray(s2.info["torque"], np.float64) - np.asarray(s1.info["torque"], np.float64)) / e.dt
+    assert float(s2.metrics["reward/p_trate"]) == pytest.approx(-1e-6 * e.dt * float(np.sum(rate ** 2)), rel=1e-4)
+    assert float(s1.metrics["reward/p_trate"]) == 0.0  # an episode's first step: no previous control step
