@@ -22,11 +22,13 @@ def subjects():
 
 
 SUPPORT = 0.3  # the batched env carries 30 % body-weight support (tested there; default is off)
+TRATE, TRATE_PHYSICS = 1e-6, 2e-6  # and both torque-rate penalties (default off)
 
 
 @pytest.fixture(scope="session")
 def env(subjects):
-    cfg = apply_overrides(default_env_config(), [f"support.fraction={SUPPORT}"])
+    cfg = apply_overrides(default_env_config(), [f"support.fraction={SUPPORT}", f"reward.p_trate={TRATE}",
+                                                 f"reward.p_trate_physics={TRATE_PHYSICS}"])
     return WalkerEnv(cfg, subjects, mass_scales=(0.95, 1.05))
 
 

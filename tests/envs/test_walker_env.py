@@ -13,7 +13,7 @@ from gait_mjx.envs.walker_env import (
 )
 from gait_mjx.envs.walker_model import WalkerModelError
 
-from .conftest import BATCH, EPISODE, SUPPORT
+from .conftest import BATCH, EPISODE, SUPPORT, TRATE, TRATE_PHYSICS
 
 
 def test_shapes_and_sizes(env, batched, batched_state):
@@ -107,13 +107,24 @@ def test_no_nan_over_2s_and_no_recompilation(env, batched, batched_state):
     assert reset._cache_size() == 1
 
 
-def test_metrics_sum_to_reward_and_survival_zero_on_fall(batched, batched_state):
+def test_metrics_sum_to_reward_and_survival_zero_on_fall(env, batched, batched_state):
     _, _, step = batched
     s = step(batched_state, jnp.zeros((BATCH, 4)))
     total = sum(np.asarray(v) for v in s.metrics.values())
     np.testing.assert_allclose(total, np.asarray(s.reward), rtol=1e-5, atol=1e-6)
     assert np.all(np.asarray(s.metrics["reward/r_survival"]) >= 0)
     assert np.all(np.asarray(s.metrics["reward/p_pd"]) <= 0)
+    # the torque-rate penalties (on in this env, conftest's TRATE) charge exactly the signals the evaluation reads:
+    # p_trate_physics the physics-rate one (info torque_rate_sq_physics summed over joints), p_trate the last torques'
+    # control-rate difference, 0 on an episode's first step (no previous control step)
+    s2 = step(s, jnp.full((BATCH, 4), 0.5))
+    for st in (s, s2):
+        want = -TRATE_PHYSICS * env.dt * np.sum(np.asarray(st.info["torque_rate_sq_physics"], np.float64), axis=-1)
+        assert np.all(want < 0)
+        np.testing.assert_allclose(np.asarray(st.metrics["reward/p_trate_physics"]), want, rtol=1e-5)
+    rate = (np.asarray(s2.info["torque"], np.float64) - np.asarray(s.info["torque"], np.float64)) / env.dt
+    np.testing.assert_allclose(np.asarray(s2.metrics["reward/p_trate"]), -TRATE * env.dt * np.sum(rate ** 2, axis=-1), rtol=1e-4)
+    assert np.all(np.asarray(s.metrics["reward/p_trate"]) == 0.0)
 
 
 def test_termination_on_fall(single_env, single_fns):
@@ -216,18 +227,3 @@ def test_randomization_fn_accepts_brax_trainer_rng(env):
     sys_8, _ = fn(env.sys)
     assert np.asarray(sys_8.mass_scale).shape == (BATCH,)
 
-
-def test_torque_rate_penalties_charge_the_signals_the_evaluation_reads(subjects):
-    """p_trate_physics charges exactly the physics-rate signal the evaluation's "physics" sampling reads
-    (info torque_rate_sq_physics, summed over joints), p_trate the last torques' control-rate difference."""
-    cfg = dataclasses.replace(default_env_config(), reward=R.RewardConfig(p_trate=1e-6, p_trate_physics=2e-6))
-    e = WalkerEnv(cfg, subjects[:1])
-    reset, step = jax.jit(e.reset), jax.jit(e.step)
-    s1 = step(reset(jax.random.PRNGKey(5)), jnp.zeros(4))
-    s2 = step(s1, jnp.full(4, 0.5))
-    for s in (s1, s2):
-        want = -2e-6 * e.dt * float(np.sum(np.asarray(s.info["torque_rate_sq_physics"], np.float64)))
-        assert want < 0 and float(s.metrics["reward/p_trate_physics"]) == pytest.approx(want, rel=1e-5)
-    rate = (np.asarray(s2.info["torque"], np.float64) - np.asarray(s1.info["torque"], np.float64)) / e.dt
-    assert float(s2.metrics["reward/p_trate"]) == pytest.approx(-1e-6 * e.dt * float(np.sum(rate ** 2)), rel=1e-4)
-    assert float(s1.metrics["reward/p_trate"]) == 0.0  # an episode's first step: no previous control step
