@@ -155,10 +155,8 @@ def run_rollouts(
             raise RolloutError(f"gain sets have {kp.shape[1]} entries, the env actuates {env.action_size} joints")
         sys_v, in_axes = per_slot(sys_v, in_axes, kp=kp, kd=kd)
     act_size = env.action_size
-    if act_factory is not None:  # its actors are batch-invariant themselves (policy_act_factory)
+    if act_factory is not None:
         act_fn = act_factory([env.subjects[env.combinations[int(c)][0]].subject_id for c in comb])
-    elif act_fn is not None:
-        act_fn = batch_invariant(act_fn)
 
     def policy_actions(obs):
         if act_fn is None:
@@ -256,45 +254,13 @@ def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, mask, keys, n_st
     return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), sigs)
 
 
-# rows of observations the actor is evaluated on at once in a rollout (``batch_invariant``)
-ACTOR_BLOCK_ROWS = 8
-
-
-def batch_invariant(act: Callable, block: int = ACTOR_BLOCK_ROWS) -> Callable:
-    """``act(obs [N, obs_size])`` evaluated in blocks of ``block`` rows (the last one padded with zeros), one block
-    after another (``jax.lax.map``), so that a row's action is the same to the bit whatever else is in the batch.
-
-    XLA picks a matrix product's kernel by its shape, and the kernels round differently in the last bit (an
-    actor's output moves by up to ~1e-6 between a batch of 10 and one of 225). Near the delayed PD loop's edge a
-    walker amplifies that: a subject's torque-rate RMS moved by 3 % with the subjects it was evaluated beside,
-    while plain PD, which has no actor, agreed to the bit. Every block has one shape, so every row meets the same
-    kernel: the policy's rollouts of a subject no longer depend on the batch (the issue's requirement)."""
-    import jax
-    import jax.numpy as jnp
-
-    if not (isinstance(block, int) and block >= 1):
-        raise RolloutError(f"actor block of {block!r} rows: expected a whole number >= 1")
-
-    def blocked(obs):
-        obs = jnp.asarray(obs)
-        n = obs.shape[0]
-        pad = (-n) % block
-        x = jnp.concatenate([obs, jnp.zeros((pad,) + obs.shape[1:], obs.dtype)]) if pad else obs
-        out = jax.lax.map(act, x.reshape((-1, block) + obs.shape[1:]))
-        return out.reshape((-1,) + out.shape[2:])[:n]
-
-    return blocked
-
-
 def policy_act_factory(policy) -> Callable[[list[str]], Callable]:
     """``act_factory`` for a TrainedPolicy: its ``act`` for a shared actor; for per-subject runs
-    (``policy.per_subject``) each slot gets its own subject's actor (``policy.subject_act(t)``); both
-    ``batch_invariant``."""
+    (``policy.per_subject``) each slot gets its own subject's actor (``policy.subject_act(t)``)."""
     import jax.numpy as jnp
 
     if not getattr(policy, "per_subject", False):
-        shared = batch_invariant(policy.act)
-        return lambda ids: shared
+        return lambda ids: policy.act
     trained = [s.subject_id for s in policy.subjects]
 
     def factory(ids: list[str]) -> Callable:
@@ -303,7 +269,7 @@ def policy_act_factory(policy) -> Callable[[list[str]], Callable]:
             raise RolloutError(f"subjects {missing}: this run trained one actor per subject ({trained}); it has none for them")
         idx = jnp.asarray([trained.index(i) for i in ids])
         used = sorted(set(int(i) for i in idx))
-        acts = {t: batch_invariant(policy.subject_act(t)) for t in used}
+        acts = {t: policy.subject_act(t) for t in used}
 
         def act(obs):
             outs = jnp.stack([acts[t](obs) if t in acts else jnp.zeros((obs.shape[0], policy.action_size)) for t in range(max(used) + 1)])

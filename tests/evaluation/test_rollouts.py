@@ -156,26 +156,3 @@ def test_evaluate_end_to_end_writes_report_figures_and_video(tmp_path):
     for p in doc["figures"]["subjects"]["a"].values():
         assert (tmp_path / p).is_file() or pathlib.Path(p).is_file()
     assert doc["video"]["message"]
-
-
-def test_batch_invariant_actor_gives_a_row_the_same_bits_in_any_batch():
-    """The rollouts' actor (``batch_invariant``): a row's action does not depend on how many rows share the batch,
-    nor on what they hold (a plain matrix product's kernel, picked by shape, rounds differently in the last bit)."""
-    import jax
-    import jax.numpy as jnp
-
-    from gait_mjx.agents.ddpg.networks import make_inference_fn, make_networks
-
-    nets = make_networks(34, 4, (256, 128), actor_last_layer_scale=1.0)
-    act = make_inference_fn(nets)(nets.actor_init(jax.random.PRNGKey(0)))
-    obs = jnp.asarray(np.random.default_rng(0).normal(size=(225, 34)), jnp.float32)
-    blocked = jax.jit(RO.batch_invariant(act))
-    full = np.asarray(blocked(obs))
-    assert full.shape == (225, 4) and np.all(np.abs(full) < 1.0) and np.std(full) > 0.05
-    np.testing.assert_allclose(full, np.asarray(act(obs)), atol=1e-5)  # the same actor, rounded alike
-    for n in (1, 3, 8, 10, 17, 100):
-        np.testing.assert_array_equal(np.asarray(blocked(obs[:n])), full[:n])
-    other = obs.at[1:].set(-obs[1:])  # other walkers beside row 0
-    np.testing.assert_array_equal(np.asarray(blocked(other))[0], full[0])
-    with pytest.raises(RO.RolloutError, match="block"):
-        RO.batch_invariant(act, block=0)
