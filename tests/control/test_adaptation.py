@@ -137,25 +137,36 @@ def test_without_a_learnt_feedforward_the_adaptation_gain_is_ignored():
     assert "ff_adapt" not in jax.jit(env.reset)(jax.random.PRNGKey(0)).info
 
 
-def test_the_env_and_its_c_twin_adapt_alike_and_a_reset_starts_from_the_ilcs_feedforward():
+ADAPT_AFTER_S = 0.1
+
+
+@pytest.fixture(scope="module")
+def adapting():
+    """An env that adapts a known feedforward after ``ADAPT_AFTER_S`` from a deterministic reset, with its jitted
+    reset and step: one compile of each shared by the two tests below (each env step program costs ~15 s)."""
     from gait_mjx.data.reference import default_reference_path, load_references
-    from gait_mjx.envs.mujoco_c import CWalker
     from gait_mjx.envs.walker_env import WalkerEnv
 
     cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=1", "control.feedforward_check_s=0",
-                                               "control.feedforward_adapt_per_cycle=0.5", "control.feedforward_adapt_after_s=0",
-                                               "reset.random_phase=false",
-                                               "reset.noise_q_rad=0", "reset.noise_dq_radps=0"])
+                                               "control.feedforward_adapt_per_cycle=0.5",
+                                               f"control.feedforward_adapt_after_s={ADAPT_AFTER_S}",
+                                               "reset.random_phase=false", "reset.noise_q_rad=0", "reset.noise_dq_radps=0"])
     subj = load_references(default_reference_path(), ["2014015"])
     learnt = {"2014015": np.random.default_rng(1).normal(0.0, 3.0, (4, 2 * cfg.control.feedforward_harmonics + 1))}
     env = WalkerEnv(cfg, subj, feedforward=learnt)
+    return env, learnt, jax.jit(env.reset), jax.jit(env.step)
+
+
+def test_the_env_and_its_c_twin_adapt_alike_and_a_reset_starts_from_the_ilcs_feedforward(adapting):
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    env, learnt, reset, step = adapting
     assert env.uses_feedforward_adaptation
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    s = reset(jax.random.PRNGKey(0))
     np.testing.assert_allclose(np.asarray(s.info["ff_adapt"]), learnt["2014015"], rtol=1e-6)
     cw = CWalker(env)
     cw.set_state(s)
-    step = jax.jit(env.step)
-    for _ in range(20):
+    for _ in range(round(ADAPT_AFTER_S / env.dt) + 20):  # the start delay (next test), then 20 adapting steps
         s = step(s, jnp.zeros(4))
         cw.control_step(np.zeros(4))
     moved = np.asarray(s.info["ff_adapt"]) - learnt["2014015"]
@@ -164,26 +175,18 @@ def test_the_env_and_its_c_twin_adapt_alike_and_a_reset_starts_from_the_ilcs_fee
     np.testing.assert_allclose(cw.feedforward - learnt["2014015"], moved, rtol=0.02, atol=0.02 * np.abs(moved).max())
 
 
-def test_the_adaptation_waits_its_start_delay_on_both_engines():
+def test_the_adaptation_waits_its_start_delay_on_both_engines(adapting):
     """control.feedforward_adapt_after_s: the feedforward is held for the control steps that begin before it
     (the ILC's, exactly), then adapts on the env and on its C twin alike."""
-    from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.envs.mujoco_c import CWalker
-    from gait_mjx.envs.walker_env import WalkerEnv
 
-    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=1", "control.feedforward_check_s=0",
-                                               "control.feedforward_adapt_per_cycle=0.5", "control.feedforward_adapt_after_s=0.1",
-                                               "reset.random_phase=false", "reset.noise_q_rad=0", "reset.noise_dq_radps=0"])
-    subj = load_references(default_reference_path(), ["2014015"])
-    learnt = {"2014015": np.random.default_rng(1).normal(0.0, 3.0, (4, 2 * cfg.control.feedforward_harmonics + 1))}
-    env = WalkerEnv(cfg, subj, feedforward=learnt)
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    env, learnt, reset, step = adapting
+    s = reset(jax.random.PRNGKey(0))
     ff0 = np.asarray(s.info["ff_adapt"])
     cw = CWalker(env)
     cw.set_state(s)
     cff0 = cw.feedforward.copy()
-    step = jax.jit(env.step)
-    held = round(0.1 / env.dt)  # control steps that begin before 0.1 s
+    held = round(ADAPT_AFTER_S / env.dt)  # control steps that begin before 0.1 s
     for _ in range(held):
         s = step(s, jnp.zeros(4))
         cw.control_step(np.zeros(4))

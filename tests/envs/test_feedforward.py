@@ -17,27 +17,27 @@ from gait_mjx.training.config import rehab_env_config
 
 @pytest.fixture(scope="module")
 def ff_env():
-    cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=5", "control.residual_scale_nm=0",
-                                               "control.feedforward_check_s=0"])
-    return WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(0.95, 1.0))
-
-
-def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there():
-    # window = check: the C twin and the MJX walker score the same seconds of the same rollout
+    """One learnt feedforward shared by the file (an ILC and its MJX check cost ~50 s): 4 iterations on a 4 s window,
+    checked on MJX over the same 4 s (window = check: the C twin and the MJX walker score the same seconds of the
+    same rollout), the twin not adapting; two mass scales of one shipped subject."""
     cfg = apply_overrides(rehab_env_config(), ["control.feedforward_iterations=4", "control.feedforward_window_s=4",
                                                "control.feedforward_transient_s=1", "control.feedforward_check_s=4",
                                                "control.feedforward_adapt_per_cycle=0"])  # the twin does not adapt
-    env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(1.0,))
+    return WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]), mass_scales=(0.95, 1.0))
+
+
+def test_the_mjx_check_scores_every_iteration_and_keeps_the_best_there(ff_env):
+    env, cfg = ff_env, ff_env.config
     res = env.feedforward_results["2014015"]
     assert res.candidates.shape == (5, 4, 2 * cfg.control.feedforward_harmonics + 1)
     np.testing.assert_array_equal(res.candidates[0], 0.0)  # iteration 0 is plain PD
     assert len(res.check_rmse_rad) == 5 and np.all(np.isfinite(res.check_rmse_rad))
     assert res.best_iteration == pick_candidate(res.check_rmse_rad, res.rmse_rad)
     assert sum(res.check_rmse_rad[res.best_iteration]) <= 1.05 * min(sum(e) for e in res.check_rmse_rad)
-    np.testing.assert_array_equal(np.asarray(env.combination_sys(0).ff_coeffs), res.candidates[res.best_iteration].astype(np.float32))
+    np.testing.assert_array_equal(np.asarray(env.combination_sys(1).ff_coeffs), res.candidates[res.best_iteration].astype(np.float32))
     # one model in two engines: on this steady gait they agree (measured: within 1 %)
     np.testing.assert_allclose(np.asarray(res.check_rmse_rad), np.asarray(res.rmse_rad), rtol=0.1)
-    assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.48
+    assert sum(res.check_rmse_rad[res.best_iteration]) < 0.7 * sum(res.check_rmse_rad[0])  # measured 0.37
     assert set(env.feedforward_timing_s) == {"start_s", "ilc_s", "check_s"} and min(env.feedforward_timing_s.values()) > 0
 
 
@@ -62,13 +62,16 @@ def test_pick_candidate_keeps_the_mjx_best_and_lets_the_twin_rank_near_equals():
 def test_a_feedforward_that_breaks_the_rollout_scores_inf(ff_env):
     from gait_mjx.envs.feedforward import check_on_mjx
 
-    start = jax.jit(ff_env.reset_with_sys)(ff_env.combination_sys(1), jax.random.PRNGKey(0))
-    good = np.asarray(ff_env.combination_sys(1).ff_coeffs)
-    bad = good.copy()
-    bad[1, 0] = np.nan  # a non-finite knee torque: the state goes non-finite (a constant 80 N*m does not
+    # the env's own check (its slots, starts and seconds: the program it compiled), the last candidate broken
+    c = ff_env.config.control
+    combos = ff_env.feedforward_check_combinations([0])
+    starts = ff_env.feedforward_start_states(combos)
+    coeffs = ff_env.feedforward_results["2014015"].candidates.copy()
+    assert len(combos) == len(coeffs) == 5
+    coeffs[-1, 1, 0] = np.nan  # a non-finite knee torque: the state goes non-finite (a constant 80 N*m does not
     # throw this supported walker down: measured 0.08 / 0.11 rad, finite)
-    err = check_on_mjx(ff_env, [1, 1], [start, start], np.stack([good, bad]), seconds=3.0, transient_s=0.5)
-    assert np.all(np.isfinite(err[0])) and np.all(np.isinf(err[1]))
+    err = check_on_mjx(ff_env, combos, starts, coeffs, seconds=c.feedforward_check_s, transient_s=c.feedforward_transient_s)
+    assert np.all(np.isfinite(err[:-1])) and np.all(np.isinf(err[-1]))
 
 
 def test_ilc_feedforward_cuts_the_pd_error_on_a_shipped_subject(ff_env):
@@ -76,7 +79,7 @@ def test_ilc_feedforward_cuts_the_pd_error_on_a_shipped_subject(ff_env):
     pd_hip, pd_knee = res.rmse_rad[0]  # iteration 0 is plain PD
     best_hip, best_knee = res.rmse_rad[res.best_iteration]
     assert res.best_iteration > 0
-    assert best_hip < 0.5 * pd_hip and best_knee < 0.6 * pd_knee  # measured: 0.024 -> 0.009, 0.015 -> 0.007 rad
+    assert best_hip < 0.5 * pd_hip and best_knee < 0.6 * pd_knee  # measured: 0.0054 -> 0.0021, 0.0065 -> 0.0023 rad
     ff = np.asarray(ff_env.combination_sys(0).ff_coeffs)
     assert ff.shape == (4, 2 * ff_env.config.control.feedforward_harmonics + 1) and np.abs(ff).max() > 1.0
     # the same feedforward for every mass scale of the subject (the robot does not know the mass error)

@@ -29,7 +29,7 @@ def test_an_adapting_feedforward_is_checked_on_mjx_from_each_candidate(adapt_env
     res = env.feedforward_results["2014015"]
     assert len(res.check_rmse_rad) == 3 and np.all(np.isfinite(res.check_rmse_rad))
     assert sum(res.check_rmse_rad[res.best_iteration]) < sum(res.check_rmse_rad[0])  # the ILC still pays with adaptation
-    state = env.reset(jax.random.PRNGKey(0))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))  # jitted: op by op the reset costs ~20 s of small compiles
     np.testing.assert_array_equal(np.asarray(state.info["ff_adapt"]), res.candidates[res.best_iteration].astype(np.float32))
 
 
@@ -78,12 +78,13 @@ def test_a_subject_kept_held_does_not_adapt_on_either_engine():
     known = {"2014015": np.ones(shape), "2014019": np.ones(shape)}
     env = WalkerEnv(cfg, subj, feedforward=known, feedforward_adapt={"2014015": False})
     assert env.feedforward_adapting == {"2014015": False, "2014019": True}
-    s = jax.jit(env.reset_with_sys)(env.combination_sys(0), jax.random.PRNGKey(0))
+    reset = jax.jit(env.reset_with_sys)  # one wrapper for both engines' starts: compiled once
+    s = reset(env.combination_sys(0), jax.random.PRNGKey(0))
     s = jax.jit(env.step_with_sys)(env.combination_sys(0), s, jnp.zeros(4))
     np.testing.assert_array_equal(np.asarray(s.info["ff_adapt"]), np.ones(shape, np.float32))  # held
     for c, moves in ((0, False), (1, True)):
         cw = CWalker(env, c)
-        cw.set_state(jax.jit(env.reset_with_sys)(env.combination_sys(c), jax.random.PRNGKey(0)))
+        cw.set_state(reset(env.combination_sys(c), jax.random.PRNGKey(0)))
         cw.control_step(np.zeros(4))
         assert bool(np.any(cw.feedforward != 1.0)) == moves
 
@@ -93,7 +94,8 @@ def test_plain_pd_slots_do_not_adapt_a_feedforward_online(adapt_env):
     sys1 = env.combination_sys(0)
     sys_v, axes = per_slot_feedforward(sys1, jax.tree.map(lambda _: None, sys1), jnp.asarray([1.0, 0.0]))
     np.testing.assert_array_equal(np.asarray(sys_v.ff_adapt_per_cycle), [0.25, 0.0])
-    state = jax.vmap(env.reset_with_sys, in_axes=(axes, 0))(sys_v, jax.random.split(jax.random.PRNGKey(0), 2))
+    reset = jax.jit(jax.vmap(env.reset_with_sys, in_axes=(axes, 0)))  # jitted: op by op it costs ~30 s
+    state = reset(sys_v, jax.random.split(jax.random.PRNGKey(0), 2))
     step = jax.jit(jax.vmap(env.step_with_sys, in_axes=(axes, 0, 0)))
     for _ in range(30):
         state = step(sys_v, state, jnp.zeros((2, env.action_size)))

@@ -72,9 +72,15 @@ def rig_env():
 
 
 @pytest.fixture(scope="module")
-def pd_run(rig_env):
+def rig_reset(rig_env):
+    """The rig env's jitted reset: one wrapper, so one compile, for the file's tests."""
+    return jax.jit(rig_env.reset)
+
+
+@pytest.fixture(scope="module")
+def pd_run(rig_env, rig_reset):
     """2 s of plain PD on the treadmill rig in MuJoCo C from the env's (jitted) reset."""
-    s0 = jax.jit(rig_env.reset)(jax.random.PRNGKey(0))
+    s0 = rig_reset(jax.random.PRNGKey(0))
     w = CWalker(rig_env)
     w.set_state(s0)
     m, d = w.model, w.data
@@ -131,8 +137,8 @@ def test_lifter_torque_is_what_the_rig_applies_and_dorsiflexes_the_swing_foot(ri
     assert swing.sum() > 10 and np.mean(pd_run["ankle"][swing, 0]) > 0.02  # held dorsiflexed in swing
 
 
-def test_mjx_rig_forces_equal_the_c_twin(rig_env):
-    s = jax.jit(rig_env.reset)(jax.random.PRNGKey(1))
+def test_mjx_rig_forces_equal_the_c_twin(rig_env, rig_reset):
+    s = rig_reset(jax.random.PRNGKey(1))
     d = s.pipeline_state.replace(time=jnp.asarray(0.37, jnp.float32))
     mjx_f = np.asarray(rig_env.apply_rig(rig_env.sys, d).qfrc_applied)
     np_f = rig_env.applied_joint_forces(jax.tree_util.tree_map(np.asarray, rig_env.sys), np.asarray(d.qpos, np.float64),

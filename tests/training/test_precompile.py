@@ -74,7 +74,8 @@ def test_the_placeholders_epoch_and_probe_are_the_runs(setup):
     run_trainer = make_trainer(cfg, subjects, env=real)
     ts = run_trainer.init()
     pl_trainer = make_trainer(cfg, subjects, env=placeholder)
-    assert pl_trainer.lower_epoch().as_text() == run_trainer.lower_epoch(ts).as_text()
+    run_epoch = run_trainer.lower_epoch(ts).as_text()  # lowered once (~12 s), compared twice
+    assert pl_trainer.lower_epoch().as_text() == run_epoch
     run_probe = make_quality_probe(cfg, subjects, run_trainer)
     pl_probe = make_quality_probe(cfg, subjects, pl_trainer)
     abstract = pl_trainer.abstract_state()
@@ -84,7 +85,7 @@ def test_the_placeholders_epoch_and_probe_are_the_runs(setup):
     assert pl_probe.key(abstract.actor_params, abstract.normalizer) == run_probe.key(ts.actor_params, ts.normalizer)
     wider_cfg = apply_overrides(cfg, ["ddpg.actor_hidden=24"]).validate()
     wider = make_trainer(wider_cfg, subjects, env=placeholder_env(wider_cfg, subjects))
-    assert wider.lower_epoch().as_text() != run_trainer.lower_epoch(ts).as_text()
+    assert wider.lower_epoch().as_text() != run_epoch
     assert wider.epoch_key() != run_trainer.epoch_key()  # another config: another key
     w_probe, w_abs = make_quality_probe(wider_cfg, subjects, wider), wider.abstract_state()
     assert w_probe.key(w_abs.actor_params, w_abs.normalizer) != run_probe.key(ts.actor_params, ts.normalizer)

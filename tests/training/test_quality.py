@@ -21,9 +21,15 @@ CYCLES = CycleConfig(transient_cycles=0, keep_cycles=2)
 STEPS = 330  # 3.3 s at 100 Hz: 2 cycles of the ~1 s strides (longer rollouts drift apart chaotically: see quality.py)
 
 
+# a short ILC (1 iteration over 2 s, no MJX check) instead of the named config's 16 over 10 s and a 20 s check (~45 s
+# here): the probe still runs its policy slots with a learnt feedforward and its plain-PD slots without, as in a run
+FAST_FEEDFORWARD = ["env.control.feedforward_iterations=1", "env.control.feedforward_window_s=2",
+                    "env.control.feedforward_transient_s=1", "env.control.feedforward_check_s=0"]
+
+
 @pytest.fixture(scope="module")
 def setup():  # builds the probe; it compiles at its first evaluation
-    cfg = default_train_config()
+    cfg = apply_overrides(default_train_config(), FAST_FEEDFORWARD)
     subjects = [synthetic_reference("synA"), synthetic_reference("synB", stride_time_s=1.2, speed_mps=1.1)]
     env = WalkerEnv(eval_env_config(cfg.env), subjects, (1.0,))
     nets = make_networks(env.observation_size, env.action_size, (32,), (32,), actor_last_layer_scale=0.05)
