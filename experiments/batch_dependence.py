@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     from experiments._common import write_study
     from gait_mjx.envs.walker_env import WalkerEnv
     from gait_mjx.evaluation import rollouts as RO
-    from gait_mjx.evaluation.metrics import CycleConfig, torque_rate_all, walker_metrics
+    from gait_mjx.evaluation.metrics import CycleConfig, mean_rmse, torque_rate_all, walker_metrics
     from gait_mjx.evaluation.plan import default_mass_scales, plan_env_config
     from gait_mjx.training.run import load_trained_policy
 
@@ -64,8 +64,8 @@ def main(argv=None) -> int:
                "max_abs_torque_diff_nm": float(np.max(np.abs(a["torque_nm"] - b["torque_nm"])))}
         for name, w in sig.items():
             m = walker_metrics(w, env.dt, cycles, subject_speed_mps=s.speed_mps, subject_stride_s=s.stride_time_s)
-            row[name] = {"torque_rate": torque_rate_all(m), "hip_rad": (m["rmse_rad"].get("hip") or [None])[0],
-                         "knee_rad": (m["rmse_rad"].get("knee") or [None])[0]}
+            row[name] = {"torque_rate": torque_rate_all(m), "hip_rad": mean_rmse(m, "hip"),
+                         "knee_rad": mean_rmse(m, "knee")}
         rows.append(row)
         summary[ctrl] = row
     write_study(args.out, "gait_mjx.batch_dependence/1", "batch_dependence.py", argv, args, summary, rows)

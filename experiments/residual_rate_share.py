@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     if args.starts < 1 or any(not (0.0 <= a < 1.0) for a in args.alphas):
         raise SystemExit("--starts must be >= 1 and every --alphas value in [0, 1)")
     from experiments._common import write_study
-    from gait_mjx.evaluation.metrics import torque_rate_all, walker_metrics
+    from gait_mjx.evaluation.metrics import mean_rmse, torque_rate_all, walker_metrics
     from gait_mjx.evaluation.plan import SimplePolicy, eval_plan, feedforward_adapt_of, feedforward_of, run_plan
     from gait_mjx.training.run import load_trained_policy
 
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
                     rows.append({"start": reset, "seed": slot["seed"], "variant": "pd" if slot["controller"] == "pd" else f"{kind}={value}",
                                  "subject": slot["subject_id"], "torque_rate": torque_rate_all(m),
                                  "torque_rate_physics": m["torque_rate_by_sampling"]["physics"],
-                                 "hip_rad": (m["rmse_rad"].get("hip") or [None])[0], "knee_rad": (m["rmse_rad"].get("knee") or [None])[0]})
+                                 "hip_rad": mean_rmse(m, "hip"), "knee_rad": mean_rmse(m, "knee")})
             print(f"{reset} {kind}={value}: {time.time() - t:.0f} s", flush=True)
     for reset in ("deterministic", "training"):
         out = summary.setdefault(reset, {})

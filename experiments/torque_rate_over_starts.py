@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 def run_rows(run_dir: str, reference: str | None, starts: int):
     from gait_mjx.data.reference import load_references
-    from gait_mjx.evaluation.metrics import walker_metrics
+    from gait_mjx.evaluation.metrics import mean_rmse, walker_metrics
     from gait_mjx.evaluation.plan import eval_plan, run_plan
     from gait_mjx.evaluation.results import perturbed_robustness, smoothness_over_starts
     from gait_mjx.training.run import load_trained_policy
@@ -46,7 +46,7 @@ def run_rows(run_dir: str, reference: str | None, starts: int):
             per_start.setdefault((slot["subject_id"], 1.0, slot["controller"]), {})[slot["seed"]] = m
             rows.append({"subject": slot["subject_id"], "controller": slot["controller"], "seed": slot["seed"],
                          "torque_rate_by_sampling": m["torque_rate_by_sampling"],
-                         "hip_rad": (m["rmse_rad"].get("hip") or [None])[0], "knee_rad": (m["rmse_rad"].get("knee") or [None])[0]})
+                         "hip_rad": mean_rmse(m, "hip"), "knee_rad": mean_rmse(m, "knee")})
     rp = perturbed_robustness({k: [v[sd] for sd in plan.seeds] for k, v in per_start.items()}, (1.0,), plan.seeds)
     summary = smoothness_over_starts([("run", rp)])
     for sid, row in summary["subjects"].items():  # the other two samplings' means over the starts

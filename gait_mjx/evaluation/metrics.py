@@ -267,6 +267,13 @@ def torque_rate_all(m: Mapping[str, Any]) -> float | None:
     return None if v is None else float(v)
 
 
+def mean_rmse(m: Mapping[str, Any] | None, joint: str) -> float | None:
+    """The mean per-cycle RMSE (rad) of ``joint`` ("hip", "knee" or a TRACKED joint) of a ``walker_metrics`` dict (or
+    a row that holds its ``rmse_rad``), None without kept cycles."""
+    v = ((m or {}).get("rmse_rad") or {}).get(joint)
+    return None if v is None else v[0]
+
+
 def walker_metrics(
     signals: Mapping[str, np.ndarray],
     dt: float,

@@ -137,7 +137,7 @@ def _method_doc() -> dict[str, Any]:
 def _compare(p: dict, b: dict) -> dict[str, Any]:
     out: dict[str, Any] = {"rmse_reduction_pct": {}, "torque_rate_reduction_pct": {}}
     for j in ("hip", "knee") + M.TRACKED:
-        out["rmse_reduction_pct"][j] = M.reduction_pct(_rmse_pair(p, j), _rmse_pair(b, j))
+        out["rmse_reduction_pct"][j] = M.reduction_pct(M.mean_rmse(p, j), M.mean_rmse(b, j))
     tp, tb = p.get("torque_rate_rms") or {}, b.get("torque_rate_rms") or {}
     for k in tp:
         out["torque_rate_reduction_pct"][k] = M.reduction_pct(tp.get(k), tb.get(k))
@@ -178,7 +178,7 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
     # policy against PD over the subjects where both have stable cycles (paired)
     out["reduction_pct"], out["policy_better"] = {}, {}
     for j in ("hip", "knee"):
-        pairs = [(_rmse_pair(v["policy"], j), _rmse_pair(v["pd"], j)) for v in subjects.values()]
+        pairs = [(M.mean_rmse(v["policy"], j), M.mean_rmse(v["pd"], j)) for v in subjects.values()]
         pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
         out["reduction_pct"][j] = M.reduction_pct(float(np.mean([a for a, _ in pairs])), float(np.mean([b for _, b in pairs]))) if pairs else None
         out["policy_better"][j] = {"subjects": sum(a < b for a, b in pairs), "of": len(pairs)}
@@ -187,7 +187,7 @@ def _overall(subjects: dict[str, Any]) -> dict[str, Any]:
         out["reduction_vs_pd_ff_pct"], out["pd_ff_reduction_vs_pd_pct"] = {}, {}
         for j in ("hip", "knee"):
             for key, (a_c, b_c) in (("reduction_vs_pd_ff_pct", ("policy", "pd_ff")), ("pd_ff_reduction_vs_pd_pct", ("pd_ff", "pd"))):
-                pairs = [(_rmse_pair(v[a_c], j), _rmse_pair(v[b_c], j)) for v in subjects.values()]
+                pairs = [(M.mean_rmse(v[a_c], j), M.mean_rmse(v[b_c], j)) for v in subjects.values()]
                 pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
                 out[key][j] = M.reduction_pct(float(np.mean([a for a, _ in pairs])), float(np.mean([b for _, b in pairs]))) if pairs else None
     return out
@@ -210,12 +210,12 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
             for k in scales:
                 m = records[(sid, k, ctrl)].metrics
                 e = {
-                    "rmse_rad": {j: _rmse_pair(m, j) for j in ("hip", "knee")},
+                    "rmse_rad": {j: M.mean_rmse(m, j) for j in ("hip", "knee")},
                     "fell": bool(m["fell"]),
                     "cycles_kept": m["cycles"]["kept"],
                 }
-                e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
-                e["change_rad"] = {j: _change_rad(e["rmse_rad"][j], _rmse_pair(nominal, j)) for j in ("hip", "knee")}
+                e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], M.mean_rmse(nominal, j)) for j in ("hip", "knee")}
+                e["change_rad"] = {j: _change_rad(e["rmse_rad"][j], M.mean_rmse(nominal, j)) for j in ("hip", "knee")}
                 row[str(float(k))] = e
                 _track_worst(worst[ctrl], k, e["change_pct"])
                 _track_worst(worst_rad[ctrl], k, e["change_rad"])
@@ -274,7 +274,7 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
         ms = [m or {} for m in ms]
         e: dict[str, Any] = {"starts": len(ms), "rmse_per_start_rad": {}, "rmse_mean_rad": {}, "rmse_sd_rad": {}}
         for j in joints:
-            vals = [_rmse_pair(m, j) for m in ms]
+            vals = [M.mean_rmse(m, j) for m in ms]
             e["rmse_per_start_rad"][j] = vals
             e["rmse_mean_rad"][j], e["rmse_sd_rad"][j] = _mean_sd_over_starts(vals)
         rates = [M.torque_rate_all(m) for m in ms]  # N*m/s; None: no stable cycle
@@ -319,12 +319,6 @@ def _mean_sd_over_starts(values: Sequence[float | None]) -> tuple[float | None, 
         return float(ok[0]), 0.0
     mean, sd = M.mean_sd(ok)
     return float(mean), float(sd)
-
-
-def _rmse_pair(m: dict | None, joint: str):
-    r = (m or {}).get("rmse_rad") or {}
-    v = r.get(joint)
-    return None if v is None else v[0]
 
 
 def smoothness_over_starts(groups: Sequence[tuple[str, dict[str, Any] | None]]) -> dict[str, Any]:

@@ -95,10 +95,6 @@ def sweep(policy, plan: EvalPlan, log: Callable[[str], None] = print) -> dict[st
     }
 
 
-def _rmse(row: dict[str, Any], joint: str) -> float | None:
-    return ((row.get("rmse_rad") or {}).get(joint) or [None])[0]
-
-
 def _physics_rate(row: dict[str, Any]) -> float | None:
     return (row.get("torque_rate_by_sampling") or {}).get("physics")
 
@@ -126,7 +122,7 @@ def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_
         known = [(v, r) for v, r in rates if v is not None]
         worst = max(known, key=lambda vr: vr[0]) if known else None
         falls = sum(bool(r["fell"]) for r in rows)
-        no_cycles = sum(_rmse(r, "hip") is None for r in rows)
+        no_cycles = sum(M.mean_rmse(r, "hip") is None for r in rows)
         why = []
         if falls:
             why.append(f"{falls} of {len(rows)} walkers fell")
@@ -141,7 +137,7 @@ def gain_rule(result: dict[str, Any], chatter_bound_nmps: float = CHATTER_BOUND_
             why.append("no walker at mass 1.0")
         joint = {}
         for j in ("hip", "knee"):
-            per_subject = [[_rmse(r, j) for r in rs] for rs in nominal.values()]
+            per_subject = [[M.mean_rmse(r, j) for r in rs] for rs in nominal.values()]
             joint[j] = (float(np.mean([np.mean(v) for v in per_subject]))
                         if per_subject and all(None not in v for v in per_subject) else None)
         sets.append({
