@@ -9,7 +9,8 @@
 (``evaluate.load_run``), a test's ``SimplePolicy``, or ``pd_only(env_config)``.
 
 A plan is subjects x link-mass scales x PD gain sets x reset seeds under a set of controllers, for a number
-of control steps; every axis is a batching axis of one vmapped rollout (``rollouts.run_rollouts``).
+of control steps; every axis is a batching axis of one rollout program, which runs the walkers in fixed
+blocks so that none depends on the others (``rollouts.run_rollouts``).
 ``gait-mjx eval`` turns its rollouts into the report (``evaluate.evaluate``), ``gait-mjx sweep`` into one
 row per walker (``sweep.sweep``).
 """
@@ -25,6 +26,7 @@ import numpy as np
 from gait_mjx.evaluation.metrics import CycleConfig
 from gait_mjx.evaluation.rollouts import (
     CONTROLLERS,
+    ROLLOUT_BLOCK_SLOTS,
     Rollout,
     RolloutError,
     check_mass_scales,
@@ -230,7 +232,7 @@ def run_plan(policy, plan: EvalPlan, log: Callable[[str], None] = print, prefix:
         axes = "".join(f" x {n} {what}" for n, what in ((len(gains or ()), "gain sets"), (len(plan.seeds), "seeds")) if n > 1)
         walkers = len(combos) * len(ctrls) * len(gains or (None,)) * len(plan.seeds)
         log(f"{prefix}: {len(group)} subject(s), {len(combos)} subject x mass-scale combinations x {len(ctrls)} controllers{axes} = "
-            f"{walkers} walkers, {steps} steps ({steps * env.dt:.1f} s) in one vmap")
+            f"{walkers} walkers, {steps} steps ({steps * env.dt:.1f} s) in blocks of {ROLLOUT_BLOCK_SLOTS}")
         t0 = time.time()
         out.append(run_rollouts(env, None, steps, controllers=ctrls, gains=gains, seeds=plan.seeds, record_qpos=plan.record_qpos,
                                 act_factory=act_factory, combinations=combos, share_equal=plan.share_equal))

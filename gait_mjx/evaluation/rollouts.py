@@ -14,6 +14,11 @@ combination ``i % n`` of the env (subject-major over subjects x mass scales), co
   noise on angles and rates.
 * PD gains (sweeps) are one more batching axis of the walkers' systems: ``WalkerSys.kp`` / ``kd`` per slot
   (``per_slot``), traced through ``env.reset_with_sys`` / ``env.step_with_sys`` as every other field.
+* The slots run in blocks of ``ROLLOUT_BLOCK_SLOTS`` (the last one padded with copies of the last slot), one
+  block's whole rollout after another (``jax.lax.map``), so that a slot's rollout is the same to the bit
+  whatever else shares its batch: XLA picks kernels by shape (the actor's matrix product, parts of the MJX
+  step), they round differently in the last bit, and a walker near the delayed PD loop's edge amplifies that
+  (a subject's torque-rate RMS moved by 3 % with the subjects it was evaluated beside; docs/evaluation.md).
 """
 
 from __future__ import annotations
@@ -108,6 +113,7 @@ def run_rollouts(
     act_factory: Callable[[list[str]], Callable] | None = None,
     combinations: Sequence[int] | None = None,
     share_equal: bool = False,
+    block_slots: int | None = None,
 ) -> Rollout:
     """Run every env combination under each controller (and gain set, and seed) for ``n_steps`` steps.
 
@@ -117,8 +123,10 @@ def run_rollouts(
     ``combinations``: env combination indices (subject-major over subjects x mass scales) to run; None = all.
     ``share_equal``: system leaves equal across the env's combinations are passed once, unbatched (the
     training's layout, ``env.randomization_fn``), else every leaf per slot (``env.slot_sys``).
-    ``act_factory(slot_subject_ids) -> act_fn``: instead of ``act_fn``, for policies that act per subject
-    (one actor per subject); it gets the subject id of every slot.
+    ``act_factory(slot_subject_ids) -> act(obs, rows)``: instead of ``act_fn``, for policies that act per subject
+    (one actor per subject); it gets the subject id of every slot, and ``act`` the slot index of each obs row.
+    ``block_slots``: slots per block (``blocked_rollout_scan``; None = ``ROLLOUT_BLOCK_SLOTS``). A slot's signals
+    depend on the block size, never on the other slots.
     """
     import jax
     import jax.numpy as jnp
@@ -156,15 +164,21 @@ def run_rollouts(
         sys_v, in_axes = per_slot(sys_v, in_axes, kp=kp, kd=kd)
     act_size = env.action_size
     if act_factory is not None:
-        act_fn = act_factory([env.subjects[env.combinations[int(c)][0]].subject_id for c in comb])
+        act_rows = act_factory([env.subjects[env.combinations[int(c)][0]].subject_id for c in comb])
+    elif act_fn is not None:
+        act_rows = lambda obs, rows: act_fn(obs)  # noqa: E731 - one actor for every slot
+    else:
+        act_rows = None
 
-    def policy_actions(obs):
-        if act_fn is None:
+    def policy_actions(obs, rows):
+        if act_rows is None:
             return jnp.zeros((obs.shape[0], act_size), jnp.float32)
-        return jnp.asarray(act_fn(obs), jnp.float32).reshape(obs.shape[0], act_size)
+        return jnp.asarray(act_rows(obs, rows), jnp.float32).reshape(obs.shape[0], act_size)
+
+    block = check_block_slots(ROLLOUT_BLOCK_SLOTS if block_slots is None else block_slots)
 
     def program(sys_v, mask, keys):
-        return rollout_scan(env, policy_actions, sys_v, in_axes, mask, keys, n_steps, record_qpos)
+        return blocked_rollout_scan(env, policy_actions, sys_v, in_axes, mask, keys, n_steps, record_qpos, block)
 
     out = jax.jit(program)(sys_v, mask, keys)
     signals = {k: np.asarray(v) for k, v in out.items()}
@@ -215,6 +229,47 @@ def masked_actions(actions, mask):
     return jnp.where(mask != 0, actions * mask, 0.0)
 
 
+# slots per block of a rollout (``blocked_rollout_scan``): a slot's numbers depend on this, not on its batch. 32 is
+# one block for a subject's mass scales x controllers, and within ~10 % of one vmap of all slots on a 2-core CPU
+ROLLOUT_BLOCK_SLOTS = 32
+
+
+def check_block_slots(block) -> int:
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise RolloutError(f"block of {block!r} slots: expected a whole number >= 1 (rollouts.ROLLOUT_BLOCK_SLOTS)")
+    return int(block)
+
+
+def blocked_rollout_scan(env, policy_actions: Callable, sys_v, in_axes, mask, keys, n_steps: int,
+                         record_qpos: bool = True, block: int = ROLLOUT_BLOCK_SLOTS) -> dict:
+    """``rollout_scan`` of the N slots in blocks of ``block`` (call it inside ``jax.jit``): the slots padded to a
+    whole number of blocks with copies of the last one, each block's whole rollout one after another
+    (``jax.lax.map``), the padding dropped. Every block is the same program on ``block`` walkers, so a slot's
+    signals do not depend on what the other slots hold or how many there are. ``policy_actions(obs, rows)`` gets
+    each obs row's slot index (0..N-1). Returns ``rollout_scan``'s signals ``{name: [N, T, ...]}``."""
+    import jax
+    import jax.numpy as jnp
+
+    n = keys.shape[0]
+    nb = -(-n // block)
+    take = jnp.asarray(np.minimum(np.arange(nb * block), n - 1).reshape(nb, block))  # padded slot order
+
+    none = lambda x: x is None  # noqa: E731 - in_axes' unbatched leaves are None (in_axes None: all of them)
+
+    def per_block(f, tree):  # f on the batched leaves of a systems tree
+        return tree if in_axes is None else jax.tree.map(lambda ax, x: x if ax is None else f(x), in_axes, tree, is_leaf=none)
+
+    sys_b = per_block(lambda x: x[take], sys_v)  # [nb, block, ...]
+
+    def one_block(b):
+        rows = take[b]
+        return rollout_scan(env, lambda obs: policy_actions(obs, rows), per_block(lambda x: x[b], sys_b), in_axes,
+                            mask[rows], keys[rows], n_steps, record_qpos)
+
+    out = jax.lax.map(one_block, jnp.arange(nb))
+    return jax.tree.map(lambda x: x.reshape((nb * block,) + x.shape[2:])[:n], out)
+
+
 def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, mask, keys, n_steps: int,
                  record_qpos: bool = True) -> dict:
     """The traced rollout of ``run_rollouts`` (call it inside ``jax.jit``): reset every slot with its key,
@@ -255,12 +310,14 @@ def rollout_scan(env, policy_actions: Callable, sys_v, in_axes, mask, keys, n_st
 
 
 def policy_act_factory(policy) -> Callable[[list[str]], Callable]:
-    """``act_factory`` for a TrainedPolicy: its ``act`` for a shared actor; for per-subject runs
-    (``policy.per_subject``) each slot gets its own subject's actor (``policy.subject_act(t)``)."""
+    """``act_factory`` for a TrainedPolicy: ``act(obs, rows)``, ``rows`` the slot index (into the factory's ids) of
+    each obs row. A shared actor ignores them; for per-subject runs (``policy.per_subject``) each row gets its
+    slot's subject's actor (``policy.subject_act(t)``)."""
     import jax.numpy as jnp
 
     if not getattr(policy, "per_subject", False):
-        return lambda ids: policy.act
+        act = policy.act
+        return lambda ids: (lambda obs, rows: act(obs))
     trained = [s.subject_id for s in policy.subjects]
 
     def factory(ids: list[str]) -> Callable:
@@ -271,9 +328,9 @@ def policy_act_factory(policy) -> Callable[[list[str]], Callable]:
         used = sorted(set(int(i) for i in idx))
         acts = {t: policy.subject_act(t) for t in used}
 
-        def act(obs):
+        def act(obs, rows):
             outs = jnp.stack([acts[t](obs) if t in acts else jnp.zeros((obs.shape[0], policy.action_size)) for t in range(max(used) + 1)])
-            return outs[idx, jnp.arange(obs.shape[0])]
+            return outs[idx[rows], jnp.arange(obs.shape[0])]
 
         return act
 

@@ -75,11 +75,14 @@ def test_per_subject_policy_routes_each_slot_to_its_subjects_actor():
     pol = types.SimpleNamespace(per_subject=True, subjects=subs, action_size=2,
                                 subject_act=lambda t: (lambda obs: jnp.full((obs.shape[0], 2), float(t + 1))))
     act = policy_act_factory(pol)(["s1", "s0", "s1"])
-    np.testing.assert_array_equal(np.asarray(act(jnp.zeros((3, 5))))[:, 0], [2.0, 1.0, 2.0])
+    np.testing.assert_array_equal(np.asarray(act(jnp.zeros((3, 5)), jnp.arange(3)))[:, 0], [2.0, 1.0, 2.0])
+    # a block of rows (blocked_rollout_scan): each row's slot picks the actor, padding rows repeat a slot
+    np.testing.assert_array_equal(np.asarray(act(jnp.zeros((4, 5)), jnp.asarray([1, 2, 2, 0])))[:, 0], [1.0, 2.0, 2.0, 2.0])
     with pytest.raises(RolloutError, match="one actor per subject"):
         policy_act_factory(pol)(["s0", "held_out"])
-    shared = types.SimpleNamespace(per_subject=False, act="the act")
-    assert policy_act_factory(shared)(["anything"]) == "the act"
+    shared = types.SimpleNamespace(per_subject=False, act=lambda obs: obs[:, :2] + 7.0)
+    np.testing.assert_array_equal(np.asarray(policy_act_factory(shared)(["anything"])(jnp.zeros((2, 5)), jnp.asarray([0, 0]))),
+                                  np.full((2, 2), 7.0))
 
 
 def test_checkpoint_folders(tmp_path):

@@ -22,8 +22,9 @@ def env():
 @pytest.fixture(scope="module")
 def rollout(env):
     act = RO.random_policy(env.observation_size, env.action_size, seed=3, scale=3.0)
-    # explicit combinations, in reverse order (evaluate's path); the slow tests cover randomization_fn's
-    return RO.run_rollouts(env, act, STEPS, combinations=[1, 0])
+    # explicit combinations, in reverse order (evaluate's path); the slow tests cover randomization_fn's.
+    # Blocks of 2 slots: 2 blocks, one after the other (test_a_slots_rollout_does_not_depend_on_its_batch)
+    return RO.run_rollouts(env, act, STEPS, combinations=[1, 0], block_slots=2)
 
 
 def test_slots_cover_subjects_scales_controllers(rollout):
@@ -69,6 +70,24 @@ def test_pd_torque_is_the_pd_law_on_the_recorded_state(rollout, env):
     pd = np.clip(kp * e + kd * de, -80, 80)
     corr = np.corrcoef(pd[:, 0], s["torque_nm"][:n, 0])[0, 1]
     assert corr > 0.9
+
+
+def test_a_slots_rollout_does_not_depend_on_its_batch(rollout, env):
+    """The issue's honest-reporting rule: a walker's numbers must not depend on what shares its evaluation batch.
+    Mass x0.95 alone (its policy and PD slots: one block) against the fixture's 4 slots (2 blocks), where its policy
+    slot is the first block's second slot and its PD slot the second block's: equal to the bit, every signal."""
+    act = RO.random_policy(env.observation_size, env.action_size, seed=3, scale=3.0)
+    alone = RO.run_rollouts(env, act, STEPS, combinations=[0], block_slots=2)
+    assert [s["controller"] for s in alone.slots] == ["policy", "pd"]
+    for ctrl in ("policy", "pd"):
+        a, b = alone.walker(alone.index("syn", 0.95, ctrl)), rollout.walker(rollout.index("syn", 0.95, ctrl))
+        assert set(a) == set(b)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{ctrl} {k}")
+    pol, pd = rollout.index("syn", 0.95, "policy"), rollout.index("syn", 0.95, "pd")
+    assert np.max(np.abs(rollout.signals["torque_nm"][pol] - rollout.signals["torque_nm"][pd])) > 1.0  # not trivially equal
+    with pytest.raises(RO.RolloutError, match="block"):
+        RO.run_rollouts(env, act, STEPS, combinations=[0], block_slots=0)
 
 
 def test_mass_scale_must_be_positive():
