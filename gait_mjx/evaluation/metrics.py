@@ -432,6 +432,15 @@ def reduction_pct(policy: float, baseline: float) -> float | None:
     return float(100.0 * (1.0 - policy / baseline))
 
 
+# the method's robustness claim: link masses within +-5 % of the nominal ones
+MASS_CLAIM_HALF_RANGE = 0.05
+
+
+def in_mass_claim(scale: float) -> bool:
+    """Whether link-mass scale ``scale`` is one the method's +-5 % robustness claim covers (the nominal 1.0 excluded)."""
+    return abs(float(scale) - 1.0) <= MASS_CLAIM_HALF_RANGE + 1e-9 and float(scale) != 1.0
+
+
 def change_pct(value: float, nominal: float) -> float | None:
     """100 * (value / nominal - 1): change against the nominal value (%)."""
     if value is None or nominal is None or not np.isfinite(nominal) or nominal == 0:

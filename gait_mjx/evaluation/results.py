@@ -239,7 +239,7 @@ def _change_rad(value: float | None, nominal: float | None) -> float | None:
 def _track_worst(worst: dict[str, float | None], k: float, change_pct: dict[str, float | None]) -> None:
     """Raise ``worst[joint]`` to ``change_pct[joint]`` where mass scale ``k`` is one of the method's ±5 % claim
     (the nominal one excluded) and the change is known."""
-    if not (abs(k - NOMINAL) <= 0.05 + 1e-9 and k != NOMINAL):
+    if not M.in_mass_claim(k):
         return
     for j, c in change_pct.items():
         if c is not None:

@@ -36,6 +36,9 @@ class RunConfig:
     stop_hip_rmse_rad: float | None = None  # stop once hip RMSE <= this (and knee, if set) with no fall
     stop_knee_rmse_rad: float | None = None  # ... knee RMSE <= this (the method: 0.028 / 0.035 rad)
     eval_keep_cycles: int = 10  # cycles kept after the 2 transient ones (gait-mjx eval: 10); fewer = a shorter, cheaper rollout
+    # link-mass scales of the in-training check (1.0 among them): the others give quality/mass_worst_*_pct, the
+    # largest RMSE change at the scales within +-5 % (gait-mjx eval's robustness goal), in the same rollout
+    eval_mass_scales: tuple[float, ...] = (1.0,)
 
     # ranges for TrainConfig.validate (gait_mjx.config.check_tree; every number must also be finite)
     RANGES = {
@@ -43,6 +46,7 @@ class RunConfig:
         "max_episodes": NON_NEGATIVE, "minutes": NON_NEGATIVE, "log_every_epochs": AT_LEAST_ONE,
         "checkpoint_every_epochs": NON_NEGATIVE, "keep_checkpoints": AT_LEAST_ONE, "eval_every_epochs": NON_NEGATIVE,
         "stop_hip_rmse_rad": POSITIVE, "stop_knee_rmse_rad": POSITIVE, "eval_keep_cycles": AT_LEAST_ONE,
+        "eval_mass_scales": POSITIVE,
     }
 
 
@@ -77,6 +81,10 @@ class TrainConfig:
         check_tree(self, "", ConfigError)
         if not self.run.mass_scales:
             raise ConfigError("run.mass_scales = (): expected at least one link-mass scale, e.g. 1.0")
+        ks = tuple(float(k) for k in self.run.eval_mass_scales)
+        if 1.0 not in ks or len(set(ks)) != len(ks) or any(not (0.5 <= k <= 1.5) for k in ks):
+            raise ConfigError(f"config key 'run.eval_mass_scales': {self.run.eval_mass_scales!r} must hold 1.0 and distinct "
+                              f"link-mass scales in 0.5..1.5, e.g. 0.95,1,1.05")
         self.env.validate()
         return self
 
@@ -211,6 +219,7 @@ RESUMABLE_KEYS = (
     "run.stop_hip_rmse_rad",
     "run.stop_knee_rmse_rad",
     "run.eval_keep_cycles",
+    "run.eval_mass_scales",
 )
 
 

@@ -34,6 +34,13 @@ cycles (N*m/s, the evaluation's tables' sampling). ``reached`` = hip <= target, 
 finite (the torque rate is logged, not a target). And at every evaluation, from the plain-PD walkers of the same
 rollout: ``quality/smoother_than_pd``, how many of the ``quality/walkers`` subjects have a torque rate below plain
 PD's (the smoothness goal's count; per training for a sweep), whether or not PD's own numbers are logged then.
+
+With ``run.eval_mass_scales`` beyond 1.0 (e.g. 0.95,1,1.05) the same rollout also runs every subject at those
+link-mass scales (the feedforward learnt at the nominal mass, as ``gait-mjx eval`` runs them), under the policy and
+plain PD: ``quality/mass_worst_hip_pct`` / ``knee``, the largest RMSE change from a subject's nominal walker to it
+at a scale within +-5 % (the evaluation's robustness goal, "worst subject"), and ``quality/mass_falls``. Every
+headline number above stays the nominal walkers'. On a GPU the extra walkers cost little (the check is
+latency-bound); on the CPU about their share of the walkers.
 """
 
 from __future__ import annotations
@@ -45,7 +52,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from gait_mjx.evaluation.metrics import CycleConfig, torque_rate_all, walker_metrics
+from gait_mjx.evaluation.metrics import CycleConfig, change_pct, in_mass_claim, mean_rmse, torque_rate_all, walker_metrics
 
 SIGNALS = ("q", "q_ref", "torque_nm", "foot_contact", "done", "forward_velocity_mps")
 
@@ -132,15 +139,24 @@ class QualityProbe:
         if len(subs) != self.num_trainings or len({len(s) for s in subs}) != 1 or not subs[0]:
             raise ValueError(f"quality: training_subjects needs one equally long, non-empty list per training "
                              f"({self.num_trainings}), got {training_subjects!r}")
-        self.per_training = len(subs[0])
         self.cycles, self.target, self.pooled = cycles, target, bool(pooled)
-        n_sc = len(env.mass_scales)
-        nominal = [i for i, k in enumerate(env.mass_scales) if abs(k - 1.0) < 1e-12]
+        scales = [float(k) for k in env.mass_scales]
+        n_sc = len(scales)
+        nominal = [i for i, k in enumerate(scales) if abs(k - 1.0) < 1e-12]
         if not nominal:
             raise ValueError("quality: the probe's env needs the nominal mass scale 1.0")
-        comb = [s * n_sc + nominal[0] for ts in subs for s in ts]  # subject-major combinations
-        self.slots = [{"training": t, "subject_index": s, "subject_id": env.subjects[s].subject_id}
-                      for t, ts in enumerate(subs) for s in ts]
+        # per training: its subjects at the nominal mass, then at each other scale of the env (``mass_slots``);
+        # ``row``: the slot's policy walker in the rollout (its plain-PD walker is ``n_rows`` further)
+        comb, self.slots, self.mass_slots = [], [], []
+        for t, ts in enumerate(subs):
+            for si in nominal[:1] + [i for i in range(n_sc) if i != nominal[0]]:
+                for s in ts:
+                    slot = {"training": t, "subject_index": s, "subject_id": env.subjects[s].subject_id,
+                            "mass_scale": scales[si], "row": len(comb)}
+                    comb.append(s * n_sc + si)  # subject-major combinations
+                    (self.slots if si == nominal[0] else self.mass_slots).append(slot)
+        self.n_rows = len(comb)
+        self.per_training = len(comb) // self.num_trainings  # walkers of one training (one policy half)
         self.n_steps = int(n_steps or rollout_steps([env.subjects[s].stride_time_s for s in sorted({x for ts in subs for x in ts})],
                                                     env.dt, cycles))
         comb2 = comb + comb  # policy slots, then the same walkers under plain PD (evaluate's layout)
@@ -229,13 +245,13 @@ class QualityProbe:
         """The first ``signals`` compiles through ``compiler`` (``compile``) instead of jit's own compile."""
         self._compiler = compiler
 
-    def metrics(self, signals: dict[str, np.ndarray], offset: int = 0) -> list[dict]:
-        """``walker_metrics`` of every slot (what ``gait-mjx eval`` computes for the nominal mass); ``offset``
-        N: the PD slots."""
+    def metrics(self, signals: dict[str, np.ndarray], offset: int = 0, slots: Sequence[dict] | None = None) -> list[dict]:
+        """``walker_metrics`` of every slot of ``slots`` (default the nominal-mass ones, ``self.slots``: what
+        ``gait-mjx eval`` computes there); ``offset`` ``n_rows``: their plain-PD walkers."""
         out = []
-        for i, slot in enumerate(self.slots):
+        for slot in self.slots if slots is None else slots:
             subj = self.env.subjects[slot["subject_index"]]
-            w = {k: v[offset + i] for k, v in signals.items()}
+            w = {k: v[offset + slot["row"]] for k, v in signals.items()}
             out.append(walker_metrics(w, self.env.dt, self.cycles, subject_speed_mps=subj.speed_mps,
                                       subject_stride_s=subj.stride_time_s))
         return out
@@ -248,10 +264,14 @@ class QualityProbe:
         mets = self.metrics(sig)
         q = self.summarize(mets, "quality", 0.0)
         # plain PD runs in the same rollout (the action masked), so its walkers are always there to compare with
-        mets_pd = self.metrics(sig, len(self.slots))
+        mets_pd = self.metrics(sig, self.n_rows)
         self._count_smoother(q, mets, mets_pd)
+        if self.mass_slots:
+            self._mass_change(q, "quality", mets, self.metrics(sig, 0, self.mass_slots))
         if pd:
             q_pd = self.summarize(mets_pd, "quality_pd", 0.0)
+            if self.mass_slots:
+                self._mass_change(q_pd, "quality_pd", mets_pd, self.metrics(sig, self.n_rows, self.mass_slots))
             q.record.update(q_pd.record)
             q.per_training.update(q_pd.per_training)
         q.record.pop("quality_pd/eval_s", None)
@@ -274,6 +294,37 @@ class QualityProbe:
         q.record["quality/walkers"] = float(len(sets[0]))
         if len(sets) > 1:
             q.per_training["quality/smoother_than_pd"] = per
+
+    def _mass_change(self, q: QualityResult, prefix: str, mets: list[dict], mets_mass: list[dict]) -> None:
+        """``{prefix}/mass_worst_{hip,knee}_pct``: per controller set, the largest change of a subject's mean per-cycle
+        RMSE from its nominal-mass walker (``mets``) to the same subject at a scale within the method's +-5 %
+        (``mets_mass``, the ``mass_slots``; ``gait-mjx eval``'s "worst subject"); ``{prefix}/mass_falls``: walkers of
+        those that fell. The headline is the mean over sets, as for the RMSE; per training for several."""
+        worst: dict[str, list[float]] = {"hip": [], "knee": []}
+        falls = []
+        for ix in self.controller_sets():
+            t = self.slots[ix[0]]["training"]
+            nominal = {self.slots[i]["subject_id"]: mets[i] for i in ix}
+            w = {"hip": math.nan, "knee": math.nan}
+            n_fell = 0
+            for slot, m in zip(self.mass_slots, mets_mass):
+                if (not self.pooled and slot["training"] != t) or not in_mass_claim(slot["mass_scale"]):
+                    continue
+                n_fell += bool(m["fell"])
+                for j in w:
+                    c = change_pct(mean_rmse(m, j), mean_rmse(nominal[slot["subject_id"]], j))
+                    if c is not None and not (c <= w[j]):  # NaN-safe max
+                        w[j] = c
+            for j in w:
+                worst[j].append(w[j])
+            falls.append(float(n_fell))
+        for j in ("hip", "knee"):
+            q.record[f"{prefix}/mass_worst_{j}_pct"] = float(np.mean(worst[j]))
+        q.record[f"{prefix}/mass_falls"] = float(sum(falls))
+        if len(falls) > 1:
+            for j in ("hip", "knee"):
+                q.per_training[f"{prefix}/mass_worst_{j}_pct"] = worst[j]
+            q.per_training[f"{prefix}/mass_falls"] = falls
 
     def summarize(self, mets: list[dict], prefix: str = "quality", eval_s: float = 0.0) -> QualityResult:
         sets = [overall([mets[i] for i in ix]) for ix in self.controller_sets()]
@@ -316,7 +367,8 @@ def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycle
     from gait_mjx.evaluation.rollouts import eval_env_config
 
     # the feedforward depends on the config, not on the reset: the training env's is reused, not re-learnt
-    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), (1.0,), feedforward=trainer.env.feedforward_coeffs,
+    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), tuple(getattr(cfg.run, "eval_mass_scales", (1.0,))),
+                    feedforward=trainer.env.feedforward_coeffs,
                     feedforward_adapt=trainer.env.feedforward_adapting)
     T = trainer.num_trainings
     per_subject = bool(cfg.run.per_subject) and len(subjects) > 1

@@ -14,7 +14,8 @@ Each program is a run folder ``RUN_DIR/program_<i>/`` (config.json, reference.js
 ``per_training`` lists, TensorBoard, checkpoints) trained by the usual loop with the in-training quality
 check (``run.eval_every_epochs``; each member is evaluated on all subjects). The sweep writes
 ``RUN_DIR/sweep.json`` and ``sweep.md`` (one row per member: its values, seed, quality reached, time to
-the quality target, final return, final torque-rate RMS and how many subjects are smoother than plain PD)
+the quality target, final return, final torque-rate RMS, how many subjects are smoother than plain PD and, with
+``run.eval_mass_scales``, the worst RMSE change at +-5 % link mass)
 and ``sweep_quality.png`` (hip and knee RMSE of every member against wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
 and that each program's training state fits the device's memory.
 
@@ -199,7 +200,10 @@ def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0
                               "env_steps": r.get("env_steps"), "hip_rmse_rad": val("quality/hip_rmse_rad"),
                               "knee_rmse_rad": val("quality/knee_rmse_rad"), "falls": val("quality/falls"),
                               "torque_rate_rms": val("quality/torque_rate_rms"),
-                              "smoother_than_pd": val("quality/smoother_than_pd"), "walkers": val("quality/walkers")})
+                              "smoother_than_pd": val("quality/smoother_than_pd"), "walkers": val("quality/walkers"),
+                              "mass_worst_hip_pct": val("quality/mass_worst_hip_pct"),
+                              "mass_worst_knee_pct": val("quality/mass_worst_knee_pct"),
+                              "pd_mass_worst_hip_pct": val("quality_pd/mass_worst_hip_pct")})
             last = recs[-1] if recs else {}
             per = last.get("per_training") or {}
             ret = per["episode_return"][m.index] if (T > 1 and "episode_return" in per) else last.get("episode_return")
@@ -247,15 +251,16 @@ def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra
              f"target hip <= 0.028, knee <= 0.035 rad, no fall", "",
              _row(["program", "member", *plan.keys, "seed", "hip RMSE (final)", "knee RMSE (final)", "falls",
                    "best hip / knee", "time to quality (s)", "return", "torque-rate RMS (final, N*m/s)",
-                   "smoother than plain PD (final)"]),
-             "|---" * (len(plan.keys) + 11) + "|"]  # a seeds-only sweep has no key columns
+                   "smoother than plain PD (final)", "+-5 % mass, worst hip / knee (final, %)"]),
+             "|---" * (len(plan.keys) + 12) + "|"]  # a seeds-only sweep has no key columns
     for r in rows:
         f, b = r["final"] or {}, r["best"] or {}
         lines.append(_row([r["program"], r["member"], *(r["values"][k] for k in plan.keys), r["seed"],
                            _fmt(f.get("hip_rmse_rad")), _fmt(f.get("knee_rmse_rad")), _fmt(f.get("falls"), 0),
                            f"{_fmt(b.get('hip_rmse_rad'))} / {_fmt(b.get('knee_rmse_rad'))}",
                            _fmt(r["time_to_quality_s"], 1), _fmt(r["final_episode_return"], 1),
-                           _fmt(f.get("torque_rate_rms"), 1), _smoother(f)]))
+                           _fmt(f.get("torque_rate_rms"), 1), _smoother(f),
+                           f"{_fmt(f.get('mass_worst_hip_pct'), 1)} / {_fmt(f.get('mass_worst_knee_pct'), 1)}"]))
     md = run_dir / "sweep.md"
     md.write_text("\n".join(lines) + "\n")
     return md, js

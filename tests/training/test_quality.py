@@ -31,7 +31,8 @@ FAST_FEEDFORWARD = ["env.control.feedforward_iterations=1", "env.control.feedfor
 def setup():  # builds the probe; it compiles at its first evaluation
     cfg = apply_overrides(default_train_config(), FAST_FEEDFORWARD)
     subjects = [synthetic_reference("synA"), synthetic_reference("synB", stride_time_s=1.2, speed_mps=1.1)]
-    env = WalkerEnv(eval_env_config(cfg.env), subjects, (1.0,))
+    # x0.95 beside the nominal mass (run.eval_mass_scales): the headline numbers stay the nominal walkers'
+    env = WalkerEnv(eval_env_config(cfg.env), subjects, (1.0, 0.95))
     nets = make_networks(env.observation_size, env.action_size, (32,), (32,), actor_last_layer_scale=0.05)
     params = nets.actor_init(jax.random.PRNGKey(1))
     stats = update_stats(init_stats(env.observation_size), jax.random.normal(jax.random.PRNGKey(2), (64, env.observation_size)))
@@ -96,6 +97,36 @@ def test_every_evaluation_counts_the_subjects_smoother_than_plain_pd(setup):
     rough, calm, none = {"torque_rate_rms": {"all": 900.0}}, {"torque_rate_rms": {"all": 800.0}}, {"torque_rate_rms": {"all": None}}
     assert smoother_than_pd([calm, rough, calm], [rough, calm, calm]) == 1.0
     assert smoother_than_pd([none, calm], [rough, none]) == 0.0
+
+
+def test_the_mass_scales_give_the_worst_change_of_the_evaluations_robustness_goal(setup):
+    from gait_mjx.evaluation.metrics import change_pct, mean_rmse
+
+    *_, probe, ts = setup
+    assert [s["mass_scale"] for s in probe.slots] == [1.0, 1.0] and [s["mass_scale"] for s in probe.mass_slots] == [0.95, 0.95]
+    assert {s["row"] for s in probe.slots + probe.mass_slots} == set(range(probe.n_rows)) and probe.n_rows == 4
+    q = probe.evaluate(ts)
+    sig = probe.signals(ts.actor_params, ts.normalizer)
+    for prefix, off in (("quality", 0), ("quality_pd", probe.n_rows)):
+        nom, light = probe.metrics(sig, off), probe.metrics(sig, off, probe.mass_slots)
+        assert [s["subject_id"] for s in probe.mass_slots] == [s["subject_id"] for s in probe.slots]
+        for j in ("hip", "knee"):
+            changes = [change_pct(mean_rmse(b, j), mean_rmse(a, j)) for a, b in zip(nom, light)]
+            finite = [c for c in changes if c is not None and np.isfinite(c)]
+            assert finite and any(c != 0 for c in finite)  # the lighter walkers track differently
+            assert q.record[f"{prefix}/mass_worst_{j}_pct"] == max(finite)
+        assert q.record[f"{prefix}/mass_falls"] == float(sum(bool(m["fell"]) for m in light))
+    # the headline stays the nominal walkers' (what the stop target and the smoothness count read)
+    nominal = probe.metrics(sig)
+    assert q.record["quality/synA/hip_rmse_rad"] == mean_rmse(nominal[0], "hip") or np.isnan(q.record["quality/synA/hip_rmse_rad"])
+
+
+def test_eval_mass_scales_must_hold_the_nominal_one():
+    cfg = default_train_config()
+    assert apply_overrides(cfg, ["run.eval_mass_scales=0.95,1,1.05"]).validate().run.eval_mass_scales == (0.95, 1.0, 1.05)
+    for bad in ("0.95,1.05", "1,1", "1,2"):
+        with pytest.raises(ConfigError, match="run.eval_mass_scales"):
+            apply_overrides(cfg, [f"run.eval_mass_scales={bad}"]).validate()
 
 
 def test_target_reached_needs_both_joints_and_no_fall():

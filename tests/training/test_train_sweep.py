@@ -106,7 +106,7 @@ def test_table_and_figure_from_program_logs(tmp_path):
     md, js = write_tables(tmp_path, plan, rows, {})
     assert "ddpg.critic_lr" in md.read_text() and json.loads(js.read_text())["members"][1]["values"]["ddpg.critic_lr"] == 3e-3
     assert plot_quality(tmp_path, plan, rows).is_file()
-    assert md.read_text().splitlines()[-1].endswith("| - | - |")  # a log from before the torque-rate count
+    assert md.read_text().splitlines()[-1].endswith("| - | - | - / - |")  # a log from before the torque-rate count
 
     # each member's torque rate and its count of subjects smoother than plain PD, from its per-training lists
     recs[0]["per_training"].update({"quality/torque_rate_rms": [812.5, 790.25], "quality/smoother_than_pd": [4.0, 5.0]})
@@ -115,9 +115,17 @@ def test_table_and_figure_from_program_logs(tmp_path):
     rows = member_rows(plan, [d])
     assert [(r["final"]["torque_rate_rms"], r["final"]["smoother_than_pd"]) for r in rows] == [(812.5, 4.0), (790.25, 5.0)]
     md, _ = write_tables(tmp_path, plan, rows, {})
-    assert [ln.split("|")[-3:-1] for ln in md.read_text().splitlines()[-2:]] == [[" 812.5 ", " 4 of 5 "], [" 790.2 ", " 5 of 5 "]]
+    assert [ln.split("|")[-4:-2] for ln in md.read_text().splitlines()[-2:]] == [[" 812.5 ", " 4 of 5 "], [" 790.2 ", " 5 of 5 "]]
     table = [ln for ln in md.read_text().splitlines() if ln.startswith("|")]
     assert len({ln.count("|") for ln in table}) == 1  # header, separator and rows have as many cells
+
+    # with run.eval_mass_scales: each member's worst change at +-5 % link mass, from its per-training lists
+    recs[0]["per_training"].update({"quality/mass_worst_hip_pct": [7.25, 9.5], "quality/mass_worst_knee_pct": [3.0, 4.125]})
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    rows = member_rows(plan, [d])
+    assert [(r["final"]["mass_worst_hip_pct"], r["final"]["mass_worst_knee_pct"]) for r in rows] == [(7.25, 3.0), (9.5, 4.125)]
+    md, _ = write_tables(tmp_path, plan, rows, {})
+    assert [ln.split("|")[-2] for ln in md.read_text().splitlines()[-2:]] == [" 7.2 / 3.0 ", " 9.5 / 4.1 "]
 
     # a seeds-only sweep (no keys): no empty key column, every line as many cells
     seeds = plan_sweep(cfg, [], seeds=2)
