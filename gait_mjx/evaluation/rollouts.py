@@ -229,8 +229,9 @@ def masked_actions(actions, mask):
     return jnp.where(mask != 0, actions * mask, 0.0)
 
 
-# slots per block of a rollout (``blocked_rollout_scan``): a slot's numbers depend on this, not on its batch. 32 is
-# one block for a subject's mass scales x controllers, and within ~10 % of one vmap of all slots on a 2-core CPU
+# slots per block of a rollout (``blocked_rollout_scan``): a slot's numbers depend on this, not on its batch. The eval's
+# 75 training walkers on a 2-core CPU: 51.9 s in blocks of 32, 58.6 s in blocks of 8, 45.6 s in one vmap, compile
+# included (experiments/bench_rollout_blocks.py)
 ROLLOUT_BLOCK_SLOTS = 32
 
 
