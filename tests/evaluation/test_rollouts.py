@@ -72,22 +72,36 @@ def test_pd_torque_is_the_pd_law_on_the_recorded_state(rollout, env):
     assert corr > 0.9
 
 
-def test_a_slots_rollout_does_not_depend_on_its_batch(rollout, env):
+def _same_walker(a, b, ctrl):
+    assert set(a) == set(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=f"{ctrl} {k}")
+
+
+def test_a_slots_rollout_does_not_depend_on_what_shares_its_block(rollout, env):
     """The issue's honest-reporting rule: a walker's numbers must not depend on what shares its evaluation batch.
-    Mass x0.95 alone (its policy and PD slots: one block) against the fixture's 4 slots (2 blocks), where its policy
-    slot is the first block's second slot and its PD slot the second block's: equal to the bit, every signal."""
+    The fixture's 4 slots in 2 blocks of 2 hold mass x0.95 beside x1 (its policy slot second in the first block, its PD
+    slot second in the second); here the same 4 slots hold x0.95 twice (first in each block, beside itself): equal to
+    the bit, every signal. (The same program as the fixture's: the test suite's compile cache serves it.)"""
     act = RO.random_policy(env.observation_size, env.action_size, seed=3, scale=3.0)
-    alone = RO.run_rollouts(env, act, STEPS, combinations=[0], block_slots=2)
-    assert [s["controller"] for s in alone.slots] == ["policy", "pd"]
+    twice = RO.run_rollouts(env, act, STEPS, combinations=[0, 0], block_slots=2)
+    assert [(s["mass_scale"], s["controller"]) for s in twice.slots] == [(0.95, "policy")] * 2 + [(0.95, "pd")] * 2
     for ctrl in ("policy", "pd"):
-        a, b = alone.walker(alone.index("syn", 0.95, ctrl)), rollout.walker(rollout.index("syn", 0.95, ctrl))
-        assert set(a) == set(b)
-        for k in a:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{ctrl} {k}")
+        _same_walker(twice.walker(twice.index("syn", 0.95, ctrl)), rollout.walker(rollout.index("syn", 0.95, ctrl)), ctrl)
     pol, pd = rollout.index("syn", 0.95, "policy"), rollout.index("syn", 0.95, "pd")
     assert np.max(np.abs(rollout.signals["torque_nm"][pol] - rollout.signals["torque_nm"][pd])) > 1.0  # not trivially equal
     with pytest.raises(RO.RolloutError, match="block"):
         RO.run_rollouts(env, act, STEPS, combinations=[0], block_slots=0)
+
+
+@pytest.mark.slow  # a second program (~25 s on 2 cores)
+def test_a_slots_rollout_does_not_depend_on_how_many_share_its_batch(rollout, env):
+    """Mass x0.95 alone (its policy and PD slots: one block of 2) against the fixture's 4 slots in 2 blocks."""
+    act = RO.random_policy(env.observation_size, env.action_size, seed=3, scale=3.0)
+    alone = RO.run_rollouts(env, act, STEPS, combinations=[0], block_slots=2)
+    assert [s["controller"] for s in alone.slots] == ["policy", "pd"]
+    for ctrl in ("policy", "pd"):
+        _same_walker(alone.walker(alone.index("syn", 0.95, ctrl)), rollout.walker(rollout.index("syn", 0.95, ctrl)), ctrl)
 
 
 def test_mass_scale_must_be_positive():
