@@ -367,7 +367,7 @@ def make_quality_probe(cfg, subjects, trainer, n_steps: int | None = None, cycle
     from gait_mjx.evaluation.rollouts import eval_env_config
 
     # the feedforward depends on the config, not on the reset: the training env's is reused, not re-learnt
-    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), tuple(getattr(cfg.run, "eval_mass_scales", (1.0,))),
+    env = WalkerEnv(eval_env_config(cfg.env), list(subjects), tuple(cfg.run.eval_mass_scales),
                     feedforward=trainer.env.feedforward_coeffs,
                     feedforward_adapt=trainer.env.feedforward_adapting)
     T = trainer.num_trainings
