@@ -24,25 +24,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def read_records(path: pathlib.Path) -> list[dict]:
-    """The records of a metrics.jsonl; a last line cut off mid-write (a device call packed while training) is left out."""
-    lines = [x for x in path.read_text().splitlines() if x.strip()]
-    out = []
-    for i, x in enumerate(lines):
-        try:
-            out.append(json.loads(x))
-        except json.JSONDecodeError:
-            if i != len(lines) - 1:
-                raise SystemExit(f"{path}: line {i + 1} is not JSON") from None
-    return out
-
-
 def program_rows(sweep_dir: pathlib.Path, subject: str) -> list[dict]:
+    from gait_mjx.training.logging import read_records
+
     doc = json.loads((sweep_dir / "sweep.json").read_text())
     rows = []
     for prog in doc["programs"]:
         pdir = sweep_dir / f"program_{prog['index']}"
-        recs = read_records(pdir / "metrics.jsonl")
+        recs = read_records(pdir, torn_last_ok=True)
         last = [r for r in recs if "quality/hip_rmse_rad" in r]
         pd = next((r for r in recs if "quality_pd/hip_rmse_rad" in r), None)
         if not last or pd is None:

@@ -441,6 +441,16 @@ def in_mass_claim(scale: float) -> bool:
     return abs(float(scale) - 1.0) <= MASS_CLAIM_HALF_RANGE + 1e-9 and float(scale) != 1.0
 
 
+def track_worst_mass_change(worst: dict[str, float | None], scale: float, change: dict[str, float | None]) -> None:
+    """Raise ``worst[joint]`` to ``change[joint]`` where link-mass scale ``scale`` is one the method's +-5 % claim
+    covers (``in_mass_claim``) and the change is known (None: unknown, left out)."""
+    if not in_mass_claim(scale):
+        return
+    for j, c in change.items():
+        if c is not None:
+            worst[j] = c if worst.get(j) is None else max(worst[j], c)
+
+
 def change_pct(value: float, nominal: float) -> float | None:
     """100 * (value / nominal - 1): change against the nominal value (%)."""
     if value is None or nominal is None or not np.isfinite(nominal) or nominal == 0:

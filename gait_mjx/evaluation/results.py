@@ -217,8 +217,8 @@ def _robustness(records, subjects, scales) -> dict[str, Any]:
                 e["change_pct"] = {j: M.change_pct(e["rmse_rad"][j], M.mean_rmse(nominal, j)) for j in ("hip", "knee")}
                 e["change_rad"] = {j: _change_rad(e["rmse_rad"][j], M.mean_rmse(nominal, j)) for j in ("hip", "knee")}
                 row[str(float(k))] = e
-                _track_worst(worst[ctrl], k, e["change_pct"])
-                _track_worst(worst_rad[ctrl], k, e["change_rad"])
+                M.track_worst_mass_change(worst[ctrl], k, e["change_pct"])
+                M.track_worst_mass_change(worst_rad[ctrl], k, e["change_rad"])
             out["subjects"][sid][ctrl] = row
     out["worst_change_pct_within_5pct"] = worst
     out["worst_change_rad_within_5pct"] = worst_rad  # the same increase in rad (the method's % of its own 0.028 / 0.035)
@@ -234,16 +234,6 @@ def _change_rad(value: float | None, nominal: float | None) -> float | None:
     if value is None or nominal is None or not np.isfinite(nominal):
         return None
     return float(value - nominal)
-
-
-def _track_worst(worst: dict[str, float | None], k: float, change_pct: dict[str, float | None]) -> None:
-    """Raise ``worst[joint]`` to ``change_pct[joint]`` where mass scale ``k`` is one of the method's ±5 % claim
-    (the nominal one excluded) and the change is known."""
-    if not M.in_mass_claim(k):
-        return
-    for j, c in change_pct.items():
-        if c is not None:
-            worst[j] = c if worst.get(j) is None else max(worst[j], c)
 
 
 SENSITIVE_SD_FRAC = 0.10  # sd over perturbed starts above this fraction of the mean: the gait depends on the start
@@ -298,7 +288,7 @@ def perturbed_robustness(per_start: dict[tuple[str, float, str], Sequence[dict |
                 if e is None:
                     continue
                 e["change_pct"] = {j: M.change_pct(e["rmse_mean_rad"][j], (nominal.get("rmse_mean_rad") or {}).get(j)) for j in joints}
-                _track_worst(worst[ctrl], k, e["change_pct"])
+                M.track_worst_mass_change(worst[ctrl], k, e["change_pct"])
                 flagged = [j for j in joints if e["sensitive"][j]]
                 if flagged:
                     sensitive.append({"subject": sid, "mass_scale": float(k), "controller": ctrl, "joints": flagged})

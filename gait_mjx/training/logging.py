@@ -31,19 +31,21 @@ def summarize(metrics: dict[str, Any]) -> tuple[dict[str, float], dict[str, list
     return means, per
 
 
-def read_records(run_dir: pathlib.Path) -> list[dict]:
+def read_records(run_dir: pathlib.Path, torn_last_ok: bool = False) -> list[dict]:
     """The records of ``RUN_DIR/metrics.jsonl``; a missing file or a line that is not JSON is an error
-    naming the file (and the line)."""
+    naming the file (and the line). ``torn_last_ok``: a last line cut off mid-write (a copy taken while the run
+    was writing, e.g. a device call packed during training) is left out instead."""
     path = pathlib.Path(run_dir) / "metrics.jsonl"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no metrics.jsonl (is {run_dir} a gait-mjx train run folder?)")
+    lines = [(i, line) for i, line in enumerate(path.read_text().splitlines(), 1) if line.strip()]
     rows = []
-    for i, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
+    for n, (i, line) in enumerate(lines):
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError as e:
+            if torn_last_ok and n == len(lines) - 1:
+                break
             raise ValueError(f"{path}:{i}: not a JSON record ({e})") from None
     return rows
 

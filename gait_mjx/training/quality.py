@@ -52,7 +52,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from gait_mjx.evaluation.metrics import CycleConfig, change_pct, in_mass_claim, mean_rmse, torque_rate_all, walker_metrics
+from gait_mjx.evaluation.metrics import (CycleConfig, change_pct, in_mass_claim, mean_rmse, torque_rate_all,
+                                         track_worst_mass_change, walker_metrics)
 
 SIGNALS = ("q", "q_ref", "torque_nm", "foot_contact", "done", "forward_velocity_mps")
 
@@ -305,18 +306,16 @@ class QualityProbe:
         for ix in self.controller_sets():
             t = self.slots[ix[0]]["training"]
             nominal = {self.slots[i]["subject_id"]: mets[i] for i in ix}
-            w = {"hip": math.nan, "knee": math.nan}
+            w: dict[str, float | None] = {}
             n_fell = 0
             for slot, m in zip(self.mass_slots, mets_mass):
                 if (not self.pooled and slot["training"] != t) or not in_mass_claim(slot["mass_scale"]):
                     continue
                 n_fell += bool(m["fell"])
-                for j in w:
-                    c = change_pct(mean_rmse(m, j), mean_rmse(nominal[slot["subject_id"]], j))
-                    if c is not None and not (c <= w[j]):  # NaN-safe max
-                        w[j] = c
-            for j in w:
-                worst[j].append(w[j])
+                track_worst_mass_change(w, slot["mass_scale"], {
+                    j: change_pct(mean_rmse(m, j), mean_rmse(nominal[slot["subject_id"]], j)) for j in worst})
+            for j in worst:
+                worst[j].append(math.nan if w.get(j) is None else w[j])
             falls.append(float(n_fell))
         for j in ("hip", "knee"):
             q.record[f"{prefix}/mass_worst_{j}_pct"] = float(np.mean(worst[j]))
