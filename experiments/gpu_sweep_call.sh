@@ -2,8 +2,8 @@
 # One device call (/work/.library/device): a `gait-mjx train --sweep/--seeds` of the gpu config, every program's
 # in-training quality check and smoothness count per member (gait_mjx/training/sweep.py). Everything comes back
 # packed in $OUT/call.tgz, re-packed after the sweep and at the end (a call cut off at its limit still returns what
-# the sweep had written): train.log, sweep.md / sweep.json / sweep_quality.png, program_<i>/{metrics.jsonl,
-# config.json}, nvidia_smi.txt. The training is cut at TRAIN_TIMEOUT_S (default 520 s) so the packing fits a 600 s call,
+# the sweep had written; gait-mjx writes the sweep's tables after every program): train.log, sweep.md / sweep.json /
+# sweep_quality.png, program_<i>/{metrics.jsonl, config.json, members.json}, nvidia_smi.txt. The training is cut at TRAIN_TIMEOUT_S (default 520 s) so the packing fits a 600 s call,
 # and everything is packed every PACK_EVERY_S (default 45 s) while it trains: a call cut off sooner (the device's limit
 # falls to the session's remaining device time, which the machine's start also spends) still returns what was written.
 #
@@ -22,7 +22,7 @@ pack() {
   for p in "$run"/program_*; do
     [ -d "$p" ] || continue
     mkdir -p "$res/$(basename "$p")"
-    cp "$p/metrics.jsonl" "$p/config.json" "$res/$(basename "$p")/" 2>/dev/null
+    cp "$p/metrics.jsonl" "$p/config.json" "$p/members.json" "$res/$(basename "$p")/" 2>/dev/null
   done
   cp "$run"/sweep.* "$run"/sweep_quality.png "$res/" 2>/dev/null
   local tmp=/tmp/call_$name.$BASHPID.tgz  # one per packer: the periodic one and the last may overlap

@@ -16,8 +16,10 @@ check (``run.eval_every_epochs``; each member is evaluated on all subjects). The
 ``RUN_DIR/sweep.json`` and ``sweep.md`` (one row per member: its values, seed, quality reached, time to
 the quality target, final return, final torque-rate RMS, how many subjects are smoother than plain PD and, with
 ``run.eval_mass_scales``, the worst RMSE change at +-5 % link mass)
-and ``sweep_quality.png`` (hip and knee RMSE of every member against wall time). Everything is checked before anything compiles or is written: keys, values, empty lists,
-and that each program's training state fits the device's memory.
+and ``sweep_quality.png`` (hip and knee RMSE of every member against wall time), atomically, after every program:
+a sweep cut off midway (a device call's time limit, a kill) keeps the tables of the programs it finished, and
+``sweep.json``'s ``programs_planned`` / ``complete`` say what is missing. Everything is checked before anything
+compiles or is written: keys, values, empty lists, and that each program's training state fits the device's memory.
 
 On several devices (``--devices N``, default all) each program's trainings are spread over groups of
 devices and each training's walkers and replay buffer over the devices of its group
@@ -181,9 +183,11 @@ def check_fits(trainers: Sequence, limit: int | None) -> list[int]:
 def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0.028, 0.035)) -> list[dict]:
     """One row per member from each program's metrics.jsonl: values, seed, final and best quality, time to
     the quality target (``quality/wall_s + setup_s`` of the first evaluation that reached it) and the curve."""
+    from gait_mjx.training.logging import read_records
+
     rows = []
-    for prog, d in zip(plan.programs, program_dirs):
-        recs = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines() if x.strip()] if (d / "metrics.jsonl").is_file() else []
+    for prog, d in zip(plan.programs, program_dirs):  # the first len(program_dirs) programs: those trained so far
+        recs = read_records(d) if (pathlib.Path(d) / "metrics.jsonl").is_file() else []
         T = len(prog.members)
         for m in prog.members:
             curve = []
@@ -236,6 +240,9 @@ def _smoother(point: dict) -> str:
 
 
 def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra: dict) -> tuple[pathlib.Path, pathlib.Path]:
+    """``sweep.json`` (``extra`` + one entry per member of ``rows``) and ``sweep.md``, each written atomically."""
+    from gait_mjx.io_atomic import write_text
+
     def clean(x):
         if isinstance(x, float) and not math.isfinite(x):
             return None
@@ -246,7 +253,7 @@ def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra
         return x
 
     js = run_dir / "sweep.json"
-    js.write_text(json.dumps(clean({"keys": list(plan.keys), "seeds": list(plan.seeds), **extra, "members": rows}), indent=2))
+    write_text(js, json.dumps(clean({"keys": list(plan.keys), "seeds": list(plan.seeds), **extra, "members": rows}), indent=2))
     lines = ["# Sweep", "", f"keys: {', '.join(plan.keys) or '(seeds only)'}; seeds {list(plan.seeds)}; "
              f"target hip <= 0.028, knee <= 0.035 rad, no fall", "",
              _row(["program", "member", *plan.keys, "seed", "hip RMSE (final)", "knee RMSE (final)", "falls",
@@ -262,7 +269,7 @@ def write_tables(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict], extra
                            _fmt(f.get("torque_rate_rms"), 1), _smoother(f),
                            f"{_fmt(f.get('mass_worst_hip_pct'), 1)} / {_fmt(f.get('mass_worst_knee_pct'), 1)}"]))
     md = run_dir / "sweep.md"
-    md.write_text("\n".join(lines) + "\n")
+    write_text(md, "\n".join(lines) + "\n")
     return md, js
 
 
@@ -275,9 +282,11 @@ def plot_quality(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict]) -> pa
     except Exception:
         return None
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    curves = 0
     for r in rows:
         if not r["curve"]:
             continue
+        curves += 1
         label = ", ".join(f"{k.split('.')[-1]}={r['values'][k]}" for k in plan.keys) + f", seed {r['seed']}"
         t = [c["time_s"] for c in r["curve"]]
         for ax, j in zip(axes, ("hip", "knee")):
@@ -287,12 +296,31 @@ def plot_quality(run_dir: pathlib.Path, plan: SweepPlan, rows: list[dict]) -> pa
         ax.set_xlabel("wall time since launch (s)")
         ax.set_ylabel(f"{j} per-cycle RMSE (rad)")
         ax.set_title(f"{j}: quality against wall time (dashed: the method's)")
-    axes[1].legend(fontsize=7)
+    if curves:  # (a sweep without a logged check has nothing to label)
+        axes[1].legend(fontsize=7)
     fig.tight_layout()
+    from gait_mjx.io_atomic import atomic_path
+
     path = run_dir / "sweep_quality.png"
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path
+
+
+def write_summary(run_dir: pathlib.Path, plan: SweepPlan, cfg, done: Sequence[dict], device: str) -> tuple:
+    """The sweep's tables and figure for the programs trained so far (``done``: one dict per finished program, in
+    plan order, with its ``dir``, ``wall_s``, ``state_bytes`` and mesh record), written after every program, so that
+    a sweep cut off midway keeps what it finished; ``programs_planned`` and ``complete`` say how far it got.
+    Returns (sweep.md, sweep.json, sweep_quality.png or None)."""
+    rows = member_rows(plan, [pathlib.Path(d["dir"]) for d in done])
+    extra = {"config_name": cfg.name, "device": device, "programs_planned": len(plan.programs),
+             "complete": len(done) == len(plan.programs),
+             "programs": [{"index": p.index, "overrides": list(p.overrides), "members": len(p.members), **d}
+                          for p, d in zip(plan.programs, done)],
+             "base_config": to_dict(cfg)}
+    md, js = write_tables(run_dir, plan, rows, extra)
+    return md, js, plot_quality(run_dir, plan, rows)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -328,13 +356,12 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
           f"seeds {list(plan.seeds)}, backend {jax.default_backend()}, "
           f"{'; '.join(dict.fromkeys(describe(t.mesh) for t in trainers))}, run {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    dirs = []
-    walls = []
+    device = getattr(jax.devices()[0], "device_kind", "cpu")
+    done = []
     for prog, trainer, size in zip(plan.programs, trainers, sizes):
         t_prog = time.monotonic()
         d = RunDir(run_dir / f"program_{prog.index}")
         d.path.mkdir(parents=True, exist_ok=not primary)
-        dirs.append(d.path)
         pcfg = prog.config
         if primary:
             d.write_inputs(pcfg, subjects, ref_path)
@@ -344,17 +371,9 @@ def run_sweep(args, overrides: list[str], t_launch: float) -> int:
         res = d.train(trainer, pcfg, subjects, budget_of(pcfg, args.minutes), ts=trainer.init(seeds=[m.seed for m in prog.members]),
                       meta=run_meta(pcfg, trainer, subjects, sweep_members=len(prog.members)), progress=not args.no_progress,
                       launched=t_launch if prog.index == 0 else t_prog)
-        walls.append(res.wall_s)
         print(f"program {prog.index}: {'finished' if res.finished else 'stopped'}: {res.reason} (epoch {res.epoch}, {res.env_steps} env steps per training)")
-    if not primary:
-        return 0
-    rows = member_rows(plan, dirs)
-    extra = {"config_name": cfg.name, "device": getattr(jax.devices()[0], "device_kind", "cpu"),
-             "programs": [{"index": p.index, "overrides": list(p.overrides), "members": len(p.members), "state_bytes": s,
-                           "wall_s": w, "dir": str(d), **mesh_record(t.mesh)}
-                          for p, s, w, d, t in zip(plan.programs, sizes, walls, dirs, trainers)],
-             "base_config": to_dict(cfg)}
-    md, js = write_tables(run_dir, plan, rows, extra)
-    fig = plot_quality(run_dir, plan, rows)
-    print(f"sweep: wrote {md}, {js}" + (f", {fig}" if fig else ""))
+        done.append({"state_bytes": size, "wall_s": res.wall_s, "dir": str(d.path), **mesh_record(trainer.mesh)})
+        if primary:
+            md, js, fig = write_summary(run_dir, plan, cfg, done, device)
+            print(f"sweep: wrote {md}, {js}" + (f", {fig}" if fig else "") + f" ({len(done)} of {len(plan.programs)} programs)")
     return 0

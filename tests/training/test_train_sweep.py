@@ -13,7 +13,7 @@ from gait_mjx.agents.ddpg.train import DDPGTrainer
 from gait_mjx.cli import main as cli_main
 from gait_mjx.config import ConfigError
 from gait_mjx.configs import build_config
-from gait_mjx.training.sweep import SweepError, check_fits, member_rows, plan_sweep, plot_quality, write_tables
+from gait_mjx.training.sweep import SweepError, check_fits, member_rows, plan_sweep, plot_quality, write_summary, write_tables
 
 CFG = DDPGConfig(num_envs=4, steps_per_epoch=8, batch_size=16, buffer_size=300, learning_starts=16, updates_per_step=2,
                  actor_hidden=(16,), critic_hidden=(16,), return_window=8, tau=5e-3, critic_lr=1e-3)
@@ -132,3 +132,27 @@ def test_table_and_figure_from_program_logs(tmp_path):
     md, _ = write_tables(tmp_path, seeds, member_rows(seeds, [d]), {})
     table = [ln for ln in md.read_text().splitlines() if ln.startswith("|")]
     assert len({ln.count("|") for ln in table}) == 1 and "|  |" not in table[0]
+
+
+def test_the_tables_after_each_program_keep_what_a_cut_off_sweep_finished(tmp_path):
+    # written after every program: cut off during program 1, sweep.json lists program 0's members and says so
+    cfg = build_config("cpu", ["run.eval_every_epochs=2"])
+    plan = plan_sweep(cfg, ["ddpg.batch_size=64,128"], seeds=2)
+    assert len(plan.programs) == 2
+    d = tmp_path / "program_0"
+    d.mkdir()
+    per = {"quality/hip_rmse_rad": [0.02, 0.03], "quality/knee_rmse_rad": [0.02, 0.03], "quality/falls": [0, 0]}
+    (d / "metrics.jsonl").write_text(json.dumps({"epoch": 2, "env_steps": 100, "quality/wall_s": 3.0, "quality/hip_rmse_rad": 0.025, "per_training": per}) + "\n")
+    done = [{"state_bytes": 1, "wall_s": 4.0, "dir": str(d)}]
+    md, js, _ = write_summary(tmp_path, plan, cfg, done, "cpu")
+    doc = json.loads(js.read_text())
+    assert (doc["programs_planned"], doc["complete"], [p["index"] for p in doc["programs"]]) == (2, False, [0])
+    assert [(m["program"], m["seed"], m["final"]["hip_rmse_rad"]) for m in doc["members"]] == [(0, 0, 0.02), (0, 1, 0.03)]
+    assert len([ln for ln in md.read_text().splitlines() if ln.startswith("| 0 |")]) == 2
+    assert not list(tmp_path.glob(".sweep*"))  # no temporary left beside the tables
+    d1 = tmp_path / "program_1"
+    d1.mkdir()
+    (d1 / "metrics.jsonl").write_text(json.dumps({"epoch": 2, "env_steps": 100, "quality/wall_s": 3.0, "quality/hip_rmse_rad": 0.025, "per_training": per}) + "\n")
+    _, js, _ = write_summary(tmp_path, plan, cfg, done + [{"state_bytes": 1, "wall_s": 4.0, "dir": str(d1)}], "cpu")
+    doc = json.loads(js.read_text())
+    assert doc["complete"] and [m["program"] for m in doc["members"]] == [0, 0, 1, 1]
