@@ -134,7 +134,7 @@ def test_without_a_learnt_feedforward_the_adaptation_gain_is_ignored():
     assert cfg.control.feedforward_adapt_per_cycle > 0 and not cfg.control.adapts_feedforward
     env = WalkerEnv(cfg, load_references(default_reference_path(), ["2014015"]))
     assert not env.uses_feedforward_adaptation
-    assert "ff_adapt" not in jax.jit(env.reset)(jax.random.PRNGKey(0)).info
+    assert "ff_adapt" not in jax.eval_shape(env.reset, jax.random.PRNGKey(0)).info  # the state's tree: traced, not compiled
 
 
 ADAPT_AFTER_S = 0.1

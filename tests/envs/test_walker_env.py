@@ -117,7 +117,7 @@ def test_metrics_sum_to_reward_and_survival_zero_on_fall(env, batched, batched_s
     # the torque-rate penalties (on in this env, conftest's TRATE) charge exactly the signals the evaluation reads:
     # p_trate_physics the physics-rate one (info torque_rate_sq_physics summed over joints), p_trate the last torques'
     # control-rate difference, 0 on an episode's first step (no previous control step)
-    s2 = step(s, jnp.full((BATCH, 4), 0.5))
+    s2 = step(s, jnp.full((BATCH, 4), 0.5, jnp.float32))  # float32 as the other tests' actions: the same compiled step
     for st in (s, s2):
         want = -TRATE_PHYSICS * env.dt * np.sum(np.asarray(st.info["torque_rate_sq_physics"], np.float64), axis=-1)
         assert np.all(want < 0)

@@ -26,8 +26,9 @@ TOL = 1e-5  # |a - b| / (1 + |a|): the order of float sums over devices differs,
 
 def _env(devices: int, **extra) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") and k != "XLA_FLAGS"}
-    # the session's XLA optimization level (tests/conftest.py) carries over, no other XLA flag
-    level = [f for f in os.environ.get("XLA_FLAGS", "").split() if f.startswith("--xla_backend_optimization_level")]
+    # the session's XLA optimization level and fusion emitters (tests/conftest.py) carry over, no other XLA flag
+    level = [f for f in os.environ.get("XLA_FLAGS", "").split()
+             if f.startswith(("--xla_backend_optimization_level", "--xla_cpu_use_fusion_emitters"))]
     env.update(XLA_FLAGS=" ".join([f"--xla_force_host_platform_device_count={devices}", *level]), JAX_PLATFORMS="cpu",
                PYTHONPATH=str(ROOT) + os.pathsep + env.get("PYTHONPATH", ""), GAIT_MJX_JAX_CACHE="off", **extra)
     return env

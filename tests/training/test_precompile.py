@@ -43,7 +43,7 @@ def setup():
     return cfg, subjects, real, placeholder
 
 
-def test_the_placeholders_check_is_the_runs_check(setup):
+def test_the_placeholders_check_is_the_runs_check(setup, monkeypatch):
     cfg, subjects, real, placeholder = setup
     c = cfg.env.control
     combos = real.feedforward_check_combinations(range(len(subjects)))
@@ -56,17 +56,21 @@ def test_the_placeholders_check_is_the_runs_check(setup):
     starts = [reset(twin.combination_sys(k), jax.random.PRNGKey(0)) for k in combos]
     by_combo = {real.nominal_combination(i): real.feedforward_coeffs[s.subject_id] for i, s in enumerate(subjects)}
     coeffs = np.stack([by_combo[k] for k in combos])
-    theirs = ff.lower_check(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s, starts=starts, coeffs=coeffs)
+    theirs, their_key = ff.lower_check_keyed(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s,
+                                             starts=starts, coeffs=coeffs)  # one lowering for both the text and the key
     ptwin = placeholder.feedforward_twin()
     shape = jax.eval_shape(ptwin.reset_with_sys, ptwin.combination_sys(combos[0]), jax.random.PRNGKey(0))
     ours, our_key = ff.lower_check_keyed(placeholder, combos, shape, c.feedforward_check_s, c.feedforward_transient_s)
     assert ours.as_text() == theirs.as_text()
-    _, their_key = ff.lower_check_keyed(real, combos, None, c.feedforward_check_s, c.feedforward_transient_s,
-                                        starts=starts, coeffs=coeffs)
     assert our_key == their_key  # the key that hands it over without lowering names the same program
     other, other_key = ff.lower_check_keyed(placeholder, combos, shape, c.feedforward_check_s + 1.0, c.feedforward_transient_s)
     assert other.as_text() != theirs.as_text()  # the comparison can fail: a longer check is another program
     assert other_key != their_key
+    # the run's lower_check is lower_check_keyed's program (lowered above once, for the program and its key)
+    seen = []
+    monkeypatch.setattr(ff, "lower_check_keyed", lambda *a: seen.append(a) or ("program", "key"))
+    assert ff.lower_check(real, combos, None, 2.0, 1.0, starts=starts, coeffs=coeffs) == "program"
+    assert seen == [(real, combos, None, 2.0, 1.0, starts, coeffs)]
 
 
 def test_the_placeholders_epoch_and_probe_are_the_runs(setup):
