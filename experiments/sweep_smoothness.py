@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 def program_rows(sweep_dir: pathlib.Path, subject: str) -> list[dict]:
     from gait_mjx.training.logging import read_records
+    from gait_mjx.training.sweep import member_value
 
     doc = json.loads((sweep_dir / "sweep.json").read_text())
     rows = []
@@ -37,15 +38,13 @@ def program_rows(sweep_dir: pathlib.Path, subject: str) -> list[dict]:
         if not last or pd is None:
             raise SystemExit(f"{pdir / 'metrics.jsonl'}: no in-loop quality record (run.eval_every_epochs > 0 needed)")
         last = last[-1]
-        per = last.get("per_training") or {}
         subjects = sorted({k.split("/")[1] for k in last if k.startswith("quality/") and k.endswith("/torque_rate_rms")
                            and k.count("/") == 2})
         pd_rate = {s: pd[f"quality_pd/{s}/torque_rate_rms"] for s in subjects}
         members = [m for m in doc["members"] if m["program"] == prog["index"]]
         for m in members:
             def v(key):
-                x = per[key][m["member"]] if (len(members) > 1 and key in per) else last.get(key)
-                return math.nan if x is None else float(x)
+                return member_value(last, key, m["member"], len(members))
 
             rate = {s: v(f"quality/{s}/torque_rate_rms") for s in subjects}
             rows.append({"sweep": sweep_dir.name, "program": prog["index"], "values": m["values"], "seed": m["seed"],
@@ -68,6 +67,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "sweep_smoothness_gpu.json"))
     args = ap.parse_args(argv)
     from experiments._common import write_study
+    from gait_mjx.evaluation.metrics import METHOD
+
+    hip_limit = METHOD["mass_robustness_max_increase_pct"]["hip"]  # the method's +8 %, as gait-mjx eval judges it
 
     rows = [r for d in args.sweep_dirs for r in program_rows(pathlib.Path(d), args.subject)]
     groups: dict[str, list[dict]] = {}
@@ -90,7 +92,7 @@ def main(argv=None) -> int:
             "members_with_mass": len(hips),
             "mass_worst_hip_pct_median": statistics.median(hips) if hips else None,
             "mass_worst_hip_pct_range": [min(hips), max(hips)] if hips else None,
-            "members_mass_hip_within_8pct": sum(h < 8.0 for h in hips) if hips else None,
+            "members_mass_hip_within_8pct": sum(h < hip_limit for h in hips) if hips else None,
             "mass_worst_knee_pct_max": max(knees) if knees else None,
         })
     write_study(args.out, "gait_mjx.sweep_smoothness/1", "sweep_smoothness.py", argv, args, summary, rows)

@@ -432,8 +432,8 @@ def reduction_pct(policy: float, baseline: float) -> float | None:
     return float(100.0 * (1.0 - policy / baseline))
 
 
-# the method's robustness claim: link masses within +-5 % of the nominal ones
-MASS_CLAIM_HALF_RANGE = 0.05
+# the method's robustness claim: link masses within +-5 % of the nominal ones (METHOD["mass_scales"])
+MASS_CLAIM_HALF_RANGE = max(abs(k - 1.0) for k in METHOD["mass_scales"])
 
 
 def in_mass_claim(scale: float) -> bool:

@@ -180,6 +180,15 @@ def check_fits(trainers: Sequence, limit: int | None) -> list[int]:
 # results
 
 
+def member_value(record: dict, key: str, member: int, members: int) -> float:
+    """Member ``member``'s value of ``key`` in a metrics.jsonl ``record`` of a program of ``members`` trainings: its
+    entry of the record's ``per_training`` list where there is one, else the record's own (one training, or a key
+    logged once for all); NaN where the record lacks it."""
+    per = record.get("per_training") or {}
+    v = per[key][member] if (members > 1 and key in per) else record.get(key)
+    return math.nan if v is None else float(v)
+
+
 def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0.028, 0.035)) -> list[dict]:
     """One row per member from each program's metrics.jsonl: values, seed, final and best quality, time to
     the quality target (``quality/wall_s + setup_s`` of the first evaluation that reached it) and the curve."""
@@ -194,11 +203,8 @@ def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0
             for r in recs:
                 if "quality/hip_rmse_rad" not in r:
                     continue
-                per = r.get("per_training") or {}
-
                 def val(k):
-                    v = per[k][m.index] if (T > 1 and k in per) else r.get(k)
-                    return math.nan if v is None else float(v)
+                    return member_value(r, k, m.index, T)
 
                 curve.append({"time_s": float(r.get("quality/wall_s", r.get("wall_s", math.nan))) + float(r.get("setup_s", 0.0)),
                               "env_steps": r.get("env_steps"), "hip_rmse_rad": val("quality/hip_rmse_rad"),
@@ -209,8 +215,8 @@ def member_rows(plan: SweepPlan, program_dirs: Sequence[pathlib.Path], target=(0
                               "mass_worst_knee_pct": val("quality/mass_worst_knee_pct"),
                               "pd_mass_worst_hip_pct": val("quality_pd/mass_worst_hip_pct")})
             last = recs[-1] if recs else {}
-            per = last.get("per_training") or {}
-            ret = per["episode_return"][m.index] if (T > 1 and "episode_return" in per) else last.get("episode_return")
+            ret = member_value(last, "episode_return", m.index, T)
+            ret = None if math.isnan(ret) else ret
             hit = next((c for c in curve if c["falls"] == 0 and c["hip_rmse_rad"] <= target[0] and c["knee_rmse_rad"] <= target[1]), None)
             ok = [c for c in curve if c["falls"] == 0 and math.isfinite(c["hip_rmse_rad"] + c["knee_rmse_rad"])]
             best = min(ok, key=lambda c: c["hip_rmse_rad"] + c["knee_rmse_rad"]) if ok else None
