@@ -144,7 +144,7 @@ def _eval(args) -> int:
 
 
 def _print_summary(results) -> None:
-    from gait_mjx.evaluation.report import fmt_mean_sd, fmt_num, fmt_pct
+    from gait_mjx.evaluation.report_format import fmt_mean_sd, fmt_num, fmt_pct
 
     print("RMSE over the kept stable cycles (mean ± sd over cycles); 'record' = over the whole usable record")
     print("subject    controller  cycles  hip RMSE (rad)     knee RMSE (rad)    record hip/knee   walked  fell  reduction hip/knee")

@@ -18,36 +18,15 @@ subjects), ``robustness`` (RMSE change in % per link-mass scale), ``method`` (th
 from __future__ import annotations
 
 import json
-import math
 import pathlib
 from typing import Any, Mapping
 
 from gait_mjx.evaluation.metrics import METHOD, TRACKED, torque_rate_all
+from gait_mjx.evaluation.report_format import fmt_mean_sd, fmt_num, fmt_pct
 from gait_mjx.io_atomic import json_safe, write_text
 
 FORMAT = "gait_mjx.eval/1"
 JOINT_KEYS = ("hip", "knee") + TRACKED
-
-
-def fmt_num(x: Any, nd: int = 3) -> str:
-    """A number with ``nd`` decimals for a table; None / NaN -> "–", +inf -> "∞"."""
-    if x is None:
-        return "–"
-    if isinstance(x, float) and not math.isfinite(x):
-        return "∞" if x > 0 else "–"
-    return f"{x:.{nd}f}"
-
-
-def fmt_mean_sd(v: Any, nd: int = 3) -> str:
-    """A ``[mean, sd]`` pair as "mean ± sd"; empty / None -> "–"."""
-    if not v:
-        return "–"
-    return f"{fmt_num(v[0], nd)} ± {fmt_num(v[1], nd)}"
-
-
-def fmt_pct(x: Any) -> str:
-    """A signed percentage ("+12.3 %"); None -> "–"."""
-    return "–" if x is None else f"{x:+.1f} %"
 
 
 def _signed(x: float | None, digits: int) -> str:
