@@ -3,5 +3,5 @@ gait-cycle metrics, the comparison with the method's numbers, robustness to link
 generalisation to held-out subjects, figures, a video and the report (``gait-mjx eval``/``sweep``).
 
 Modules: ``metrics`` (NumPy), ``rollouts`` (JAX/MJX), ``evaluate`` (orchestration), ``plots``,
-``video``, ``report``, ``sweep``, ``cli``. See docs/evaluation.md.
+``video``, ``report`` (with ``report_starts``, ``report_format``), ``sweep``, ``cli``. See docs/evaluation.md.
 """
