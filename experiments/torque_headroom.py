@@ -19,7 +19,9 @@ After ``--transient-s``:
   motion, ``M qacc = tau + passive + contact + applied - bias``: ``inertial`` (M qacc), ``contact`` (the
   ground's, ``qfrc_constraint``), ``bias`` (gravity and velocity terms), ``passive`` (joint damping),
   ``applied`` (the rig's, 0 at the hip), and the share of steps with the right foot on the belt. Where
-  ``inertial + bias - contact - passive`` is more than the limit, the hip lags its reference.
+  ``inertial + bias - contact - passive`` is more than the limit, the hip lags its reference. A
+  bin with no samples is no number: NaN (null in the JSON) for the torque, the shares and the terms where the
+  record has no physics step in it, for the error where it has no control step (a record shorter than a cycle).
 
 ``summary``: per limit, the worst change of hip / knee RMSE at a scale other than 1 against the subject's
 scale 1, the largest saturated share and the largest peak hip torque at scale 1.
@@ -85,18 +87,22 @@ def walk(env, combination: int, seconds: float, transient_s: float) -> dict:
     knee_cols = [i for i, n in enumerate(TRACKED) if n.startswith("knee")]
     profile = []
     col = lambda name, sel: r[sel, COL[name]]  # noqa: E731
+
+    def mean(x):  # a phase bin the record has no sample of: NaN (null in the JSON), not a number
+        return float(x.mean()) if x.size else float("nan")
+
     hips_tau = r[:, [COL["tau_hip_r"], COL["tau_hip_l"]]]
     at_limit = np.abs(hips_tau) >= limit - 1e-6  # [steps, (right, left)]
     for b in range(BINS):
         s = (r[:, COL["phase"]] >= b / BINS) & (r[:, COL["phase"]] < (b + 1) / BINS)
         se = (ep >= b / BINS) & (ep < (b + 1) / BINS)
-        profile.append({"phase": b / BINS, "torque_nm": float(col("tau_hip_r", s).mean()),
-                        "saturated_fraction": float(at_limit[s, 0].mean()),
-                        "error_rms_rad": float(np.sqrt(np.mean(e[se, hip_cols[0]] ** 2))),
-                        "inertial_nm": float(col("inertial", s).mean()), "contact_nm": float(col("contact", s).mean()),
-                        "bias_nm": float(col("bias", s).mean()), "passive_nm": float(col("passive", s).mean()),
-                        "applied_nm": float(col("applied", s).mean()),
-                        "foot_on_belt_fraction": float(col("right_foot_on_belt", s).mean())})
+        profile.append({"phase": b / BINS, "torque_nm": mean(col("tau_hip_r", s)),
+                        "saturated_fraction": mean(at_limit[s, 0]),
+                        "error_rms_rad": float(np.sqrt(mean(e[se, hip_cols[0]] ** 2))),
+                        "inertial_nm": mean(col("inertial", s)), "contact_nm": mean(col("contact", s)),
+                        "bias_nm": mean(col("bias", s)), "passive_nm": mean(col("passive", s)),
+                        "applied_nm": mean(col("applied", s)),
+                        "foot_on_belt_fraction": mean(col("right_foot_on_belt", s))})
     return {"hip_rmse_rad": float(np.sqrt(np.mean(e[:, hip_cols] ** 2))),
             "hip_torque_peak_nm": float(np.max(np.abs(hips_tau))),
             "hip_torque_p99_nm": float(np.percentile(np.abs(hips_tau), 99.0)),

@@ -1,5 +1,7 @@
 """experiments/torque_headroom.py: the hip's equation of motion balances, and the limit is counted where it binds."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -23,6 +25,15 @@ def free():
     return torque_headroom.walk(_env(200.0), 0, seconds=2.2, transient_s=0.2)
 
 
+@pytest.fixture(scope="module")
+def tight():
+    """1 s under a 20 N*m hip limit: shorter than a cycle, so a phase bin has no sample. NumPy's RuntimeWarnings
+    are errors here: an empty bin is NaN by choice, not numpy's mean of nothing."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        return torque_headroom.walk(_env(20.0), 0, seconds=1.2, transient_s=0.2)
+
+
 def test_hip_equation_of_motion_balances_per_phase_bin(free):
     for b in free["profile"]:
         if np.isnan(b["torque_nm"]):
@@ -43,8 +54,19 @@ def test_a_limit_no_gait_reaches_is_never_counted(free):
     assert 20.0 < free["hip_torque_p99_nm"] <= free["hip_torque_peak_nm"] < 200.0
 
 
-def test_a_tight_limit_is_counted_where_it_binds(free):
-    tight = torque_headroom.walk(_env(20.0), 0, seconds=1.2, transient_s=0.2)
+def test_a_tight_limit_is_counted_where_it_binds(free, tight):
     assert tight["hip_torque_peak_nm"] == pytest.approx(20.0)
     assert 0.1 < tight["hip_saturated_fraction"] <= 1.0
     assert tight["hip_saturated_fraction"] > free["hip_saturated_fraction"]
+
+
+def test_a_phase_bin_without_samples_is_no_number(tight):
+    from gait_mjx.io_atomic import json_safe
+
+    # the physics steps' fields; error_rms_rad is binned over the control steps, whose phases are not the same
+    physics = [k for k in tight["profile"][0] if k not in ("phase", "error_rms_rad")]
+    empty = [b for b in tight["profile"] if np.isnan(b["torque_nm"])]
+    assert empty  # the record is shorter than a cycle
+    assert all(np.isnan(b[k]) for b in empty for k in physics)
+    assert all(np.isfinite(b[k]) for b in tight["profile"] if not np.isnan(b["torque_nm"]) for k in physics)
+    assert all(json_safe(b)[k] is None for b in empty for k in physics)  # null in the JSON
