@@ -71,7 +71,6 @@ def perturbed_section(rp: Mapping[str, Any]) -> list[str]:
     return L
 
 
-
 GROUP_NAMES = {"trained": "training subjects", "heldout": "held-out"}
 
 
