@@ -1,7 +1,8 @@
 """Where in the gait cycle is PD + feedforward rougher than plain PD? The torque rate at the physics rate, by phase.
 
     python experiments/torque_rate_by_phase.py [--subjects 2014015 2014007] [--bins 20] [--seconds 20]
-        [--transient-s 3] [--set KEY=VALUE ...] [--out experiments/results/torque_rate_by_phase_cpu.json]
+        [--transient-s 3] [--reference FILE] [--locked-max-hz 40] [--set KEY=VALUE ...]
+        [--out experiments/results/torque_rate_by_phase_cpu.json]
 
 On the MuJoCo C twin of the named configs' rig (``rehab_env_config``, mass x1), each subject's ILC feedforward as the
 env keeps it (learnt and checked as ``make train`` does, adapting online as the config says), from the ILC's start
@@ -10,7 +11,12 @@ actuated joints is recorded; after ``--transient-s``, the squared torque rate be
 the gait phase of the step. Per controller: the physics-rate torque-rate RMS, the tables' (each control step's last
 physics step, differenced at the control rate), and per phase bin the RMS of the rate there, each bin's share of the
 mean square, the same per joint, and PD + ff's excess over plain PD in each bin (N*m/s RMS within the bin, and in share of the whole
-excess). A diagnostic for docs/envs.md ("What the adaptation costs in smoothness"), not a setting.
+excess). Per controller also the tables' rate by frequency band (0-5, 5-10, 10-20, 20-40, 40-50 Hz of the
+control-rate samples: the gait's own torque is in the first two, the feedforward's 8 harmonics are below ~8 Hz) and
+split into the part that recurs at the same phase every stride (a Fourier series in the gait phase up to
+``--locked-max-hz``) and the part that does not (``tables_rate_split``). ``--reference FILE``: the subjects of
+another reference file (the held-out subjects of ``assets/references/heldout.json``, say). A diagnostic for
+docs/envs.md ("What the adaptation costs in smoothness", "The torque rate by frequency"), not a setting.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
     w = CWalker(env, combination)
     w.set_state(start)
     w.set_feedforward(ff)
-    taus, phases, last = [], [], []
+    taus, phases, last, last_phase = [], [], [], []
     rate = env.physics_dt / w.stride_time_s
     steps = int(round(seconds / env.dt))
     for _ in range(steps):
@@ -45,6 +51,7 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
             taus.append(np.array(w.data.ctrl, np.float64))
 
         last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
+        last_phase.append(phases[-1])
     skip = int(round(transient_s / env.physics_dt))
     tau, ph = np.asarray(taus)[skip:], np.asarray(phases)[skip:]
     sq_joint = np.square(np.diff(tau, axis=0) / env.physics_dt)  # [T-1, n_act]: the step into each step
@@ -52,7 +59,40 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
     skip_c = int(round(transient_s / env.dt))
     lastc = np.asarray(last)[skip_c:]
     tables = float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))
-    return {"sq": sq, "sq_joint": sq_joint, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables}
+    return {"sq": sq, "sq_joint": sq_joint, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables,
+            "last": lastc, "last_phase": np.asarray(last_phase)[skip_c:]}
+
+
+def band_rms(d: np.ndarray, dt: float, bands_hz) -> dict:
+    """RMS of ``d`` [T, n_act] (all joints) in each frequency band (Hz; Parseval: the bands' mean squares add up to
+    the whole's)."""
+    power = np.abs(np.fft.rfft(d, axis=0)) ** 2
+    power[1:-1 if d.shape[0] % 2 == 0 else None] *= 2.0
+    freq = np.fft.rfftfreq(d.shape[0], dt)
+    norm = d.shape[0] ** 2 * d.shape[1]
+    return {f"{lo:g}-{hi:g}": float(np.sqrt(np.sum(power[(freq >= lo) & ((freq < hi) | (hi >= freq[-1]))]) / norm))
+            for lo, hi in bands_hz}
+
+
+def rate_split(r: dict, dt: float, stride_time_s: float, locked_max_hz: float) -> dict:
+    """The tables' torque rate (control-rate samples, differenced at the control rate, all joints; N*m/s RMS) by
+    frequency band, and split into its phase-locked part (the least-squares Fourier series in the gait phase up to
+    ``locked_max_hz``, i.e. what recurs at the same phase every stride: the gait's torque and any ringing that the
+    strides repeat) and the rest (what does not repeat: cycle-to-cycle variation and the delayed loop's buzz). The
+    two mean squares add up to the whole's but for their cross term (returned)."""
+    from gait_mjx.data.fourier import design_matrix, fit_fourier
+
+    tau, ph = r["last"], r["last_phase"]
+    h = max(1, int(locked_max_hz * stride_time_s))
+    locked = design_matrix(ph, h) @ fit_fourier(ph, tau, h).T  # [T, n_act]
+    d_all, d_locked = np.diff(tau, axis=0) / dt, np.diff(locked, axis=0) / dt
+    d_rest = d_all - d_locked
+    return {"whole": float(np.sqrt(np.mean(d_all ** 2))), "by_band_hz": band_rms(d_all, dt, RATE_BANDS_HZ),
+            "phase_locked": float(np.sqrt(np.mean(d_locked ** 2))), "not_locked": float(np.sqrt(np.mean(d_rest ** 2))),
+            "cross_ms": float(2.0 * np.mean(d_locked * d_rest)), "locked_harmonics": h}
+
+
+RATE_BANDS_HZ = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 50.0))
 
 
 def bin_index(phase: np.ndarray, bins: int) -> np.ndarray:
@@ -75,6 +115,9 @@ def main(argv=None) -> int:
     ap.add_argument("--bins", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--transient-s", type=float, default=3.0)
+    ap.add_argument("--reference", default=None, help="reference file of the subjects (default: the shipped default)")
+    ap.add_argument("--locked-max-hz", type=float, default=40.0,
+                    help="the phase-locked part of the tables' rate: the Fourier series in the gait phase up to this frequency")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env config override")
     ap.add_argument("--out", default=str(ROOT / "experiments/results/torque_rate_by_phase_cpu.json"))
     args = ap.parse_args(argv)
@@ -91,7 +134,7 @@ def main(argv=None) -> int:
 
     t0 = time.time()
     config = apply_overrides(rehab_env_config(), args.set)
-    subjects = load_references(default_reference_path(), args.subjects)
+    subjects = load_references(args.reference or default_reference_path(), args.subjects)
     env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
     names = list(actuated_names(config.model))
     out = {"command": " ".join(["python", "experiments/torque_rate_by_phase.py"] + (argv if argv is not None else sys.argv[1:])),
@@ -123,6 +166,7 @@ def main(argv=None) -> int:
             "excess_share": (excess / np.sum(excess)).tolist() if np.sum(excess) > 0 else None,
             "joint_rate_rms": joint_rms, "joint_excess_share": joint_share,
             "feedforward_own_rate_rms": {"all": float(np.sqrt(ff_rate.mean())), "bins": ff_bin.tolist()},
+            "tables_rate_split": {c: rate_split(r, env.dt, float(s.stride_time_s), args.locked_max_hz) for c, r in (("pd", pd), ("pd_ff", pdff))},
         }
         print(f"{s.subject_id}: physics-rate RMS PD {pd['physics']:.0f}, PD + ff {pdff['physics']:.0f}; tables' "
               f"{pd['tables']:.0f} / {pdff['tables']:.0f} N*m/s")
@@ -130,6 +174,9 @@ def main(argv=None) -> int:
             f"{n} {joint_rms['pd'][n]:.0f} / {joint_rms['pd_ff'][n]:.0f}" + (f" ({100 * joint_share[n]:+.0f} %)" if joint_share else "")
             for n in names))
         print(f"  the kept feedforward's own rate: {np.sqrt(ff_rate.mean()):.0f} N*m/s RMS")
+        sp = out["subjects"][s.subject_id]["tables_rate_split"]
+        print("  tables' rate, phase-locked / not: " + ", ".join(f"{c} {sp[c]['phase_locked']:.0f} / {sp[c]['not_locked']:.0f}" for c in sp))
+        print("  tables' rate by band (Hz): " + "; ".join(c + " " + ", ".join(f"{b} {v:.0f}" for b, v in sp[c]["by_band_hz"].items()) for c in sp))
         print("  phase  | PD rate | PD+ff rate | excess share | ff's own rate")
         for b in range(args.bins):
             ex = out["subjects"][s.subject_id]["excess_share"]
