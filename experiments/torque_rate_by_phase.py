@@ -134,6 +134,9 @@ def main(argv=None) -> int:
 
     t0 = time.time()
     config = apply_overrides(rehab_env_config(), args.set)
+    nyquist_hz = 0.5 / config.sim.control_dt_s
+    if not (0.0 < args.locked_max_hz <= nyquist_hz):
+        raise SystemExit(f"--locked-max-hz = {args.locked_max_hz}: expected 0 < Hz <= {nyquist_hz:g} (the control rate's Nyquist frequency)")
     subjects = load_references(args.reference or default_reference_path(), args.subjects)
     env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
     names = list(actuated_names(config.model))

@@ -25,6 +25,13 @@ def test_bad_arguments_are_refused(argv, tmp_path):
     assert not (tmp_path / "o.json").exists()
 
 
+@pytest.mark.parametrize("hz", ["0", "-5", "60"])
+def test_a_phase_locked_band_past_nyquist_is_refused(hz, tmp_path):
+    with pytest.raises(SystemExit, match="--locked-max-hz"):
+        trp.main(["--locked-max-hz", hz, "--out", str(tmp_path / "o.json")])
+    assert not (tmp_path / "o.json").exists()
+
+
 def test_band_rms_adds_up_and_puts_a_tone_in_its_band():
     dt, t = 0.01, np.arange(2000) * 0.01
     d = np.stack([3.0 * np.sin(2 * np.pi * 2.0 * t), np.sin(2 * np.pi * 30.0 * t) + 0.5], axis=1)  # 2 Hz, 30 Hz + offset
