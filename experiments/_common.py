@@ -19,6 +19,23 @@ def config_and_subjects(name: str | None, overrides: list[str]):
     return name, cfg, load_references(default_reference_path(), list(cfg.run.subjects) or None)
 
 
+def candidates_env(config_name: str | None, overrides: list[str]):
+    """(config name, TrainConfig, the env of ``gait-mjx train`` with every subject's feedforward learnt, and per
+    combination ``(combination, start state, subject id, mass scale, FeedforwardResult)``): what the scripts that run
+    every ILC candidate start from. Exits with a one-line error for a config without the feedforward."""
+    from gait_mjx.training.run import make_env
+
+    name, cfg, subjects = config_and_subjects(config_name, overrides)
+    env = make_env(cfg, subjects)
+    if not env.uses_feedforward:
+        raise SystemExit(f"config {name!r}: control.feedforward_iterations = 0, there are no candidates to compare")
+    per_combination = []
+    for c, ((si, scale), start) in enumerate(zip(env.combinations, env.feedforward_start_states(range(env.n_combinations)))):
+        sid = env.subjects[si].subject_id
+        per_combination.append((c, start, sid, float(scale), env.feedforward_results[sid]))
+    return name, cfg, env, per_combination
+
+
 def score_pd_ff(env, combination: int, start, ff, seconds: float, transient_s: float = 2.0) -> dict:
     """PD + ``ff`` (None: plain PD) with a zero residual on the MuJoCo C twin of ``env`` from ``start``: hip /
     knee RMSE after ``transient_s`` and the torque-rate RMS (control-rate samples, as ``gait-mjx eval``)."""

@@ -21,7 +21,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from experiments._common import config_and_subjects, device_kind, write_results  # noqa: E402
+from experiments._common import candidates_env, device_kind, write_results  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -34,21 +34,15 @@ def main(argv=None) -> int:
     import numpy as np
 
     from gait_mjx.envs.feedforward import check_on_mjx
-    from gait_mjx.training.run import make_env
 
-    name, cfg, subjects = config_and_subjects(args.config, args.set)
-    env = make_env(cfg, subjects)
-    if not env.uses_feedforward:
-        raise SystemExit(f"config {name!r}: control.feedforward_iterations = 0, there are no candidates to compare")
+    name, cfg, env, per_combination = candidates_env(args.config, args.set)
     combos, starts, coeffs, tags = [], [], [], []
-    for c, ((si, scale), start) in enumerate(zip(env.combinations, env.feedforward_start_states(range(env.n_combinations)))):
-        sid = env.subjects[si].subject_id
-        res = env.feedforward_results[sid]
+    for c, start, sid, scale, res in per_combination:
         for k, cand in enumerate(res.candidates):
             combos.append(c)
             starts.append(start)
             coeffs.append(cand)
-            tags.append((sid, float(scale), k, int(res.best_iteration)))
+            tags.append((sid, scale, k, int(res.best_iteration)))
     ctl = cfg.env.control
     t0 = time.monotonic()
     err = check_on_mjx(env, combos, starts, np.stack(coeffs), ctl.feedforward_check_s, ctl.feedforward_transient_s)

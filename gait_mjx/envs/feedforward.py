@@ -144,8 +144,11 @@ def learn_feedforward(env, combination: int, start_state, iterations: int, harmo
     return FeedforwardResult(coeffs=best, rmse_rad=history, best_iteration=best_it, candidates=np.stack(candidates))
 
 
-def _check_program(env, axes, n: int, steps: int, skip: int):
-    """The jitted batched rollout of ``check_on_mjx``: (sys_v, state0) -> (fell [n], squared errors [n, 4])."""
+def _check_program(env, axes, n: int, steps: int, skip: int, rates: bool = False):
+    """The jitted batched rollout of ``check_on_mjx``: (sys_v, state0) -> (fell [n], squared errors [n, 4]); with
+    ``rates`` also the summed mean squares over the actuated joints of the applied torque's rate [n], sampled at the
+    control rate after ``skip`` (``info["torque"]``, the tables' sampling) and at the physics rate
+    (``info["torque_rate_sq_physics"]``), for ``check_rates_on_mjx``."""
     import jax
     import jax.numpy as jnp
 
@@ -157,21 +160,27 @@ def _check_program(env, axes, n: int, steps: int, skip: int):
             state = state.replace(info={**state.info, "ff_adapt": sys_v.ff_coeffs.astype(jnp.float32)})
 
         def body(carry, t):
-            st, fell, sq = carry
+            st, fell, sq, *acc = carry
             ns = jax.vmap(env.step_with_sys, in_axes=(axes, 0, 0))(sys_v, st, zero)
             e = ns.pipeline_state.qpos[:, hk] - ns.info["q_ref"][:, hr]
             fell = fell | (ns.done > 0.5) | ~jnp.all(jnp.isfinite(e), axis=-1)
             sq = sq + jnp.where((t >= skip) & ~fell[:, None], jnp.square(e), 0.0)
-            return (ns, fell, sq), None
+            if rates:
+                d = (ns.info["torque"] - st.info["torque"]) / env.dt
+                acc = [acc[0] + jnp.where((t > skip) & ~fell, jnp.mean(jnp.square(d), axis=-1), 0.0),
+                       acc[1] + jnp.where((t >= skip) & ~fell, jnp.mean(ns.info["torque_rate_sq_physics"], axis=-1), 0.0)]
+            return (ns, fell, sq, *acc), None
 
         init = (state, jnp.zeros((n,), bool), jnp.zeros((n, len(hk)), jnp.float32))
-        (_, fell, sq), _ = jax.lax.scan(body, init, jnp.arange(steps))
-        return fell, sq
+        if rates:
+            init = init + (jnp.zeros((n,), jnp.float32), jnp.zeros((n,), jnp.float32))
+        (_, fell, sq, *acc), _ = jax.lax.scan(body, init, jnp.arange(steps))
+        return (fell, sq, *acc)
 
     return jax.jit(run)
 
 
-def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float, adapt=None):
+def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float, adapt=None, rates: bool = False):
     import jax.numpy as jnp
 
     sys_v, axes = env.slot_sys(combinations)  # every leaf batched (the adaptation's gain included)
@@ -180,7 +189,7 @@ def _check_inputs(env, combinations, coeffs, seconds: float, transient_s: float,
         sys_v = sys_v.replace(ff_adapt_per_cycle=sys_v.ff_adapt_per_cycle * jnp.asarray(adapt, jnp.float32))
     steps = int(round(seconds / env.dt))
     skip = int(round(transient_s / env.dt))
-    return _check_program(env, axes, len(combinations), steps, skip), sys_v, steps, skip
+    return _check_program(env, axes, len(combinations), steps, skip, rates), sys_v, steps, skip
 
 
 def check_key(env, combinations, seconds: float, transient_s: float, sys_v, state0) -> tuple:
@@ -219,6 +228,23 @@ def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, 
     out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
     out[np.asarray(fell)] = np.inf
     return out
+
+
+def check_rates_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float,
+                       adapt=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``check_on_mjx``'s rollout (the same slots and arguments), also timing the torque's smoothness: (the (hip,
+    knee) RMSE [N, 2] rad, the torque-rate RMS over the actuated joints [N] N*m/s at the control rate (the tables'
+    sampling) and [N] at the physics rate, both after ``transient_s``, and [N] whether the slot fell or went
+    non-finite; a fallen slot's numbers stop where it fell). A diagnostic (``experiments/feedforward_candidates_rate.py``),
+    compiled here and now: the check itself (``keep_best_on_mjx``) does not rank by smoothness."""
+    import jax
+
+    program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s, adapt, rates=True)
+    fell, sq, rate_c, rate_p = jax.device_get(program(sys_v, stack_states(starts)))
+    rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
+    err = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
+    return (err, np.sqrt(np.asarray(rate_c, np.float64) / max(steps - skip - 1, 1)),
+            np.sqrt(np.asarray(rate_p, np.float64) / max(steps - skip, 1)), np.asarray(fell))
 
 
 def stack_states(states):

@@ -74,6 +74,24 @@ def test_a_feedforward_that_breaks_the_rollout_scores_inf(ff_env):
     assert np.all(np.isfinite(err[:-1])) and np.all(np.isinf(err[-1]))
 
 
+def test_the_check_with_rates_scores_as_the_check_and_flags_the_broken_slot(ff_env):
+    from gait_mjx.envs.feedforward import check_on_mjx, check_rates_on_mjx
+
+    c = ff_env.config.control
+    combos = ff_env.feedforward_check_combinations([0])[:2]
+    starts = ff_env.feedforward_start_states(combos)
+    coeffs = ff_env.feedforward_results["2014015"].candidates[[0, -1]].copy()
+    coeffs[-1, 1, 0] = np.nan  # the second slot goes non-finite
+    seconds = c.feedforward_transient_s + 1.0
+    err = check_on_mjx(ff_env, combos, starts, coeffs, seconds=seconds, transient_s=c.feedforward_transient_s)
+    err_r, rate_control, rate_physics, fell = check_rates_on_mjx(ff_env, combos, starts, coeffs, seconds,
+                                                                 c.feedforward_transient_s)
+    assert fell.tolist() == [False, True]
+    np.testing.assert_allclose(err_r[0], err[0], rtol=1e-5)  # the same rollout, one more output
+    assert np.isfinite(rate_control[0]) and np.isfinite(rate_physics[0])
+    assert rate_control[0] > 10.0 and rate_physics[0] > 10.0  # a walking PD changes its torque (N*m/s)
+
+
 def test_ilc_feedforward_cuts_the_pd_error_on_a_shipped_subject(ff_env):
     res = ff_env.feedforward_results["2014015"]
     pd_hip, pd_knee = res.rmse_rad[0]  # iteration 0 is plain PD
