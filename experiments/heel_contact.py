@@ -1,0 +1,181 @@
+"""Where the stance foot meets the belt: contact chatter of the heel and toe, and the torque rate around it.
+
+    python experiments/heel_contact.py [--subjects ID ...] [--reference FILE] [--seconds 20] [--transient-s 3]
+        [--bins 20] [--window-s 0.01] [--set KEY=VALUE ...] [--out experiments/results/heel_contact_cpu.json]
+
+On the MuJoCo C twin of the named configs' rig (``rehab_env_config``, mass x1), each subject's ILC feedforward as the
+env keeps it (learnt and checked as ``make train`` does, adapting online as the config says), from the ILC's start:
+plain PD and PD + ff, zero residual, as ``experiments/torque_rate_by_phase.py``. At every physics step, for each
+contact sphere (heel and toe of each foot), whether it touches the floor and its normal force. Per controller:
+
+* ``switches_per_stride``: how often each sphere makes or breaks contact per stride. A foot that lands once and
+  leaves once switches 2 times per sphere; more is the sphere bouncing on the belt (contact chatter).
+* ``rate_share_near_switches``: the share of the physics-rate torque rate's mean square (all actuated joints) that
+  falls within ``--window-s`` of a switch of any sphere, and ``time_share_near_switches``, the share of the time
+  those steps take: where the first is much larger than the second, the roughness is at the contact's chatter.
+* per phase bin (0 = the env's phase 0): each sphere's contact fraction and mean normal force, and each knee's
+  torque-rate RMS.
+* the tables' torque rate (each control step's last physics step, differenced at the control rate) and the
+  physics-rate one, as in ``gait-mjx eval``.
+
+A diagnostic for docs/envs.md ("The stance heel on the belt"), not a setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+SPHERES = ("heel_r", "toe_r", "heel_l", "toe_l")  # the walker's contact geoms (gait_mjx.envs.walker_model)
+
+
+def switches_per_stride(on: np.ndarray, dt: float, stride_time_s: float) -> np.ndarray:
+    """Contact changes (made or broken) of each column of ``on`` [T, P] (bool, one row per step of ``dt`` s) per
+    stride of ``stride_time_s``."""
+    on = np.asarray(on, bool)
+    if on.shape[0] < 2:
+        raise ValueError(f"switches_per_stride: need at least 2 steps, got {on.shape[0]}")
+    changes = np.sum(on[1:] != on[:-1], axis=0)
+    return changes / ((on.shape[0] - 1) * dt / stride_time_s)
+
+
+def near_switches(on: np.ndarray, window_steps: int) -> np.ndarray:
+    """[T] bool: steps within ``window_steps`` of a contact change of any column of ``on`` [T, P] (a change between
+    steps t - 1 and t counts at t)."""
+    on = np.asarray(on, bool)
+    at = np.zeros(on.shape[0], bool)
+    at[1:] = np.any(on[1:] != on[:-1], axis=1)
+    if window_steps <= 0:
+        return at
+    kernel = np.ones(2 * window_steps + 1)
+    return np.convolve(at.astype(float), kernel, mode="same") > 0
+
+
+def sphere_contacts(model, data, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(touching [P] bool, normal force [P] N) of the geoms ``geoms`` [P] in the present contacts of ``data``."""
+    import mujoco
+
+    on, fz, frame = np.zeros(len(geoms), bool), np.zeros(len(geoms)), np.zeros(6)
+    for c in range(data.ncon):
+        con = data.contact[c]
+        for p, g in enumerate(geoms):
+            if g in (con.geom1, con.geom2):
+                mujoco.mj_contactForce(model, data, c, frame)
+                on[p] = True
+                fz[p] += frame[0]
+    return on, fz
+
+
+def rollout(env, combination: int, start, ff, seconds: float, transient_s: float) -> dict:
+    """One C-twin rollout of the env's law with feedforward ``ff`` (None: plain PD), zero residual: per physics step
+    after ``transient_s`` the phase, the applied torques, and each sphere's contact and normal force."""
+    import mujoco
+
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    w = CWalker(env, combination)
+    w.set_state(start)
+    w.set_feedforward(ff)
+    geoms = np.array([mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in SPHERES])
+    if np.any(geoms < 0):
+        raise SystemExit(f"the walker model has no geoms named {SPHERES}")
+    phases, taus, ons, fzs, last = [], [], [], [], []
+    rate = env.physics_dt / w.stride_time_s
+    for _ in range(int(round(seconds / env.dt))):
+        phase0, sub = w.phase, iter(range(env.substeps))
+
+        def record():
+            phases.append((phase0 + next(sub) * rate) % 1.0)
+            taus.append(np.array(w.data.ctrl, np.float64))
+            on, fz = sphere_contacts(w.model, w.data, geoms)
+            ons.append(on)
+            fzs.append(fz)
+
+        last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
+    skip, skip_c = int(round(transient_s / env.physics_dt)), int(round(transient_s / env.dt))
+    lastc = np.asarray(last)[skip_c:]
+    return {"phase": np.asarray(phases)[skip:], "tau": np.asarray(taus)[skip:], "on": np.asarray(ons)[skip:],
+            "fz": np.asarray(fzs)[skip:], "stride_time_s": w.stride_time_s,
+            "tables": float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))}
+
+
+def summarise(r: dict, dt: float, bins: int, window_s: float, knees: tuple[int, int]) -> dict:
+    """The module docstring's numbers of one rollout ``r`` (``rollout``'s), physics step ``dt`` s."""
+    sq_joint = np.square(np.diff(r["tau"], axis=0) / dt)  # [T-1, n_act]: the step into each step
+    sq = sq_joint.mean(axis=1)
+    on, fz, phase = r["on"][1:], r["fz"][1:], r["phase"][1:]
+    near = near_switches(r["on"], int(round(window_s / dt)))[1:]
+    b = np.minimum((phase * bins).astype(int), bins - 1)
+    per_bin = []
+    for k in range(bins):
+        sel = b == k
+        if not np.any(sel):
+            per_bin.append(None)
+            continue
+        per_bin.append({"contact_fraction": dict(zip(SPHERES, on[sel].mean(axis=0).tolist())),
+                        "normal_force_n": dict(zip(SPHERES, fz[sel].mean(axis=0).tolist())),
+                        "knee_rate_rms": [float(np.sqrt(sq_joint[sel, j].mean())) for j in knees]})
+    return {"tables_rate_rms": r["tables"], "physics_rate_rms": float(np.sqrt(sq.mean())),
+            "switches_per_stride": dict(zip(SPHERES, switches_per_stride(r["on"], dt, r["stride_time_s"]).tolist())),
+            "rate_share_near_switches": float(sq[near].sum() / sq.sum()),
+            "time_share_near_switches": float(near.mean()), "bins": per_bin}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--subjects", nargs="+", default=["2014001", "2014004", "2014007", "2014015", "2014019"])
+    ap.add_argument("--reference", default=None, help="reference file of the subjects (default: the shipped default)")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--transient-s", type=float, default=3.0)
+    ap.add_argument("--bins", type=int, default=20)
+    ap.add_argument("--window-s", type=float, default=0.01, help="steps this close to a contact switch count as at it")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env config override")
+    ap.add_argument("--out", default=str(ROOT / "experiments/results/heel_contact_cpu.json"))
+    args = ap.parse_args(argv)
+    if args.bins < 1 or args.seconds <= args.transient_s or args.transient_s < 0 or not (0 <= args.window_s <= 0.1):
+        raise SystemExit("--bins must be >= 1, --seconds > --transient-s >= 0, and 0 <= --window-s <= 0.1")
+
+    from gait_mjx.config import apply_overrides
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.envs.walker_model import actuated_names
+    from gait_mjx.io_atomic import json_safe, write_text
+    from gait_mjx.training.config import rehab_env_config
+
+    t0 = time.time()
+    config = apply_overrides(rehab_env_config(), args.set)
+    subjects = load_references(args.reference or default_reference_path(), args.subjects)
+    env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
+    names = list(actuated_names(config.model))
+    knees = (names.index("knee_r"), names.index("knee_l"))
+    out = {"command": " ".join(["python", "experiments/heel_contact.py"] + (argv if argv is not None else sys.argv[1:])),
+           "overrides": args.set, "support_fraction": config.support.fraction, "seconds": args.seconds,
+           "transient_s": args.transient_s, "window_s": args.window_s, "spheres": list(SPHERES), "subjects": {}}
+    for i, s in enumerate(subjects):
+        comb = env.nominal_combination(i)
+        start = env.feedforward_start_states([comb])[0]
+        ff = np.asarray(env.feedforward_coeffs[s.subject_id], np.float64)  # a subject kept at plain PD: zeros, held
+        row = {c: summarise(rollout(env, comb, start, f, args.seconds, args.transient_s), env.physics_dt, args.bins,
+                            args.window_s, knees) for c, f in (("pd", None), ("pd_ff", ff))}
+        out["subjects"][s.subject_id] = row
+        for c, v in row.items():
+            print(f"{s.subject_id} {c:5s}: rate {v['tables_rate_rms']:.0f} (tables) / {v['physics_rate_rms']:.0f} (physics) "
+                  f"N*m/s; switches per stride " + " ".join(f"{n} {x:.1f}" for n, x in v["switches_per_stride"].items())
+                  + f"; near a switch {100 * v['rate_share_near_switches']:.0f} % of the rate's mean square in "
+                  f"{100 * v['time_share_near_switches']:.0f} % of the time", flush=True)
+    out["elapsed_s"] = time.time() - t0
+    write_text(pathlib.Path(args.out), json.dumps(json_safe(out), indent=1, allow_nan=False))
+    print(f"wrote {args.out} in {out['elapsed_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,52 @@
+"""experiments/heel_contact.py: contact switches are counted per stride, steps near a switch are found, contact
+forces are read from MuJoCo, and bad arguments are refused before any ILC."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from experiments import heel_contact as hc
+
+
+def test_a_foot_that_lands_once_switches_twice_per_stride_and_a_bouncing_one_more():
+    dt, stride = 0.002, 1.0
+    t = np.arange(5000) * dt  # 10 strides
+    ph = t % stride
+    stance = (ph >= 0.2) & (ph < 0.8)  # lands at 0.2 s and leaves at 0.8 s of every stride
+    bounce = stance & ~((ph >= 0.6) & (ph < 0.76) & (np.floor(ph / 0.02) % 2 == 1))  # 4 lift-offs in 0.6-0.76 s
+    s = hc.switches_per_stride(np.stack([stance, bounce], axis=1), dt, stride)
+    assert s[0] == pytest.approx(2.0, rel=0.01)
+    assert s[1] == pytest.approx(10.0, rel=0.01)  # 2 + 4 lift-offs and 4 touch-downs
+    with pytest.raises(ValueError, match="at least 2 steps"):
+        hc.switches_per_stride(np.ones((1, 4), bool), dt, stride)
+
+
+def test_steps_near_a_switch_are_those_within_the_window():
+    on = np.zeros((20, 2), bool)
+    on[10:, 1] = True  # one change, between steps 9 and 10
+    np.testing.assert_array_equal(np.flatnonzero(hc.near_switches(on, 0)), [10])
+    np.testing.assert_array_equal(np.flatnonzero(hc.near_switches(on, 2)), [8, 9, 10, 11, 12])
+    assert not hc.near_switches(np.ones((20, 2), bool), 3).any()
+
+
+def test_sphere_contacts_read_the_resting_spheres_weight_and_nothing_for_one_in_the_air():
+    xml = """<mujoco><option timestep="0.002"/><worldbody><geom name="floor" type="plane" size="5 5 0.1"/>
+      <body pos="0 0 0.05"><freejoint/><geom name="low" type="sphere" size="0.05" mass="2"/></body>
+      <body pos="1 0 0.5"><freejoint/><geom name="high" type="sphere" size="0.05" mass="1"/></body>
+      </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    for _ in range(100):  # 0.2 s: the low sphere has settled on the floor, the high one is still 0.3 m up
+        mujoco.mj_step(m, d)
+    assert d.qpos[9] > 0.25
+    geoms = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("low", "high")])
+    on, fz = hc.sphere_contacts(m, d, geoms)
+    assert on.tolist() == [True, False]
+    assert fz[0] == pytest.approx(2.0 * 9.81, rel=0.05) and fz[1] == 0.0
+
+
+@pytest.mark.parametrize("argv", [["--bins", "0"], ["--seconds", "2", "--transient-s", "3"], ["--window-s", "0.5"]])
+def test_bad_arguments_are_refused(argv, tmp_path):
+    with pytest.raises(SystemExit, match="--bins must be >= 1"):
+        hc.main(argv + ["--out", str(tmp_path / "o.json")])
+    assert not (tmp_path / "o.json").exists()
