@@ -1,7 +1,7 @@
 """Where the stance foot meets the belt: contact chatter of the heel and toe, and the torque rate around it.
 
     python experiments/heel_contact.py [--subjects ID ...] [--reference FILE] [--seconds 20] [--transient-s 3]
-        [--bins 20] [--window-s 0.01] [--set KEY=VALUE ...] [--out experiments/results/heel_contact_cpu.json]
+        [--bins 20] [--window-s 0.01] [--mjx] [--set KEY=VALUE ...] [--out experiments/results/heel_contact_cpu.json]
 
 On the MuJoCo C twin of the named configs' rig (``rehab_env_config``, mass x1), each subject's ILC feedforward as the
 env keeps it (learnt and checked as ``make train`` does, adapting online as the config says), from the ILC's start:
@@ -17,6 +17,11 @@ contact sphere (heel and toe of each foot), whether it touches the floor and its
   torque-rate RMS.
 * the tables' torque rate (each control step's last physics step, differenced at the control rate) and the
   physics-rate one, as in ``gait-mjx eval``.
+
+With ``--mjx``, also on the MJX walker (the evaluation's engine): the env's own step from its deterministic phase-0
+reset, zero residual, plain PD (the feedforward zeroed and held) and PD + ff, each sphere's contact read from its
+centre's height (below its radius: touching, as the sphere-plane contact has no margin) at the control rate, which
+undercounts a bounce faster than half that rate; its tables' torque rate beside it (``mjx`` per controller).
 
 A diagnostic for docs/envs.md ("The stance heel on the belt"), not a setting.
 """
@@ -107,6 +112,43 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
             "tables": float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))}
 
 
+def spheres_touching(centre_z_m: np.ndarray, radius_m: float) -> np.ndarray:
+    """[..., P] bool: the contact spheres whose centre height ``centre_z_m`` [..., P] (m) is below their radius, i.e.
+    that penetrate the floor plane (the walker's sphere-plane contacts have no margin)."""
+    return np.asarray(centre_z_m) < radius_m
+
+
+def mjx_runner(env, seconds: float):
+    """A jitted function of a ``WalkerSys`` of ``env``: the MJX walker from the env's reset (deterministic when the
+    env's reset config is), zero residual, ``seconds`` of control steps; the contact spheres' centre heights [T, P]
+    (m, ``SPHERES`` order) and the applied torques [T, n_act] after every control step."""
+    import jax
+    import jax.numpy as jnp
+
+    sites = jnp.asarray(env.layout.contact_sites)
+    steps = int(round(seconds / env.dt))
+
+    @jax.jit
+    def run(sys):
+        def body(st, _):
+            st = env.step_with_sys(sys, st, jnp.zeros(env.action_size))
+            d = st.pipeline_state
+            return st, (d.site_xpos[sites, 2], d.ctrl)
+
+        return jax.lax.scan(body, env.reset_with_sys(sys, jax.random.PRNGKey(0)), None, length=steps)[1]
+
+    return run
+
+
+def mjx_rollout(env, runner, sys, transient_s: float) -> dict:
+    """``runner`` (``mjx_runner``'s) on ``sys``: each sphere's contact at every control step after ``transient_s``
+    ([T, P] bool) and the tables' torque-rate RMS (N*m/s)."""
+    z, ctrl = (np.asarray(x, np.float64) for x in runner(sys))
+    skip = int(round(transient_s / env.dt))
+    return {"on": spheres_touching(z[skip:], float(env.config.model.contact_radius_m)),
+            "tables": float(np.sqrt(np.mean(np.square(np.diff(ctrl[skip:], axis=0) / env.dt))))}
+
+
 def summarise(r: dict, dt: float, bins: int, window_s: float, knees: tuple[int, int]) -> dict:
     """The module docstring's numbers of one rollout ``r`` (``rollout``'s), physics step ``dt`` s."""
     sq_joint = np.square(np.diff(r["tau"], axis=0) / dt)  # [T-1, n_act]: the step into each step
@@ -137,6 +179,7 @@ def main(argv=None) -> int:
     ap.add_argument("--transient-s", type=float, default=3.0)
     ap.add_argument("--bins", type=int, default=20)
     ap.add_argument("--window-s", type=float, default=0.01, help="steps this close to a contact switch count as at it")
+    ap.add_argument("--mjx", action="store_true", help="also count the contacts on the MJX walker (the eval's engine)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env config override")
     ap.add_argument("--out", default=str(ROOT / "experiments/results/heel_contact_cpu.json"))
     args = ap.parse_args(argv)
@@ -151,26 +194,40 @@ def main(argv=None) -> int:
     from gait_mjx.training.config import rehab_env_config
 
     t0 = time.time()
-    config = apply_overrides(rehab_env_config(), args.set)
+    # the MJX rollouts start from the env's reset, made deterministic as the eval's (the ILC's start, on the C twin,
+    # always is: WalkerEnv.feedforward_twin)
+    deterministic = ["reset.random_phase=false", "reset.noise_q_rad=0", "reset.noise_dq_radps=0"] if args.mjx else []
+    config = apply_overrides(rehab_env_config(), args.set + deterministic)
     subjects = load_references(args.reference or default_reference_path(), args.subjects)
     env = WalkerEnv(config, subjects, mass_scales=(1.0,))  # learns and checks each subject's feedforward
     names = list(actuated_names(config.model))
     knees = (names.index("knee_r"), names.index("knee_l"))
     out = {"command": " ".join(["python", "experiments/heel_contact.py"] + (argv if argv is not None else sys.argv[1:])),
-           "overrides": args.set, "support_fraction": config.support.fraction, "seconds": args.seconds,
+           "overrides": args.set, "mjx": args.mjx, "support_fraction": config.support.fraction, "seconds": args.seconds,
            "transient_s": args.transient_s, "window_s": args.window_s, "spheres": list(SPHERES), "subjects": {}}
+    runner = mjx_runner(env, args.seconds) if args.mjx else None
     for i, s in enumerate(subjects):
         comb = env.nominal_combination(i)
         start = env.feedforward_start_states([comb])[0]
         ff = np.asarray(env.feedforward_coeffs[s.subject_id], np.float64)  # a subject kept at plain PD: zeros, held
         row = {c: summarise(rollout(env, comb, start, f, args.seconds, args.transient_s), env.physics_dt, args.bins,
                             args.window_s, knees) for c, f in (("pd", None), ("pd_ff", ff))}
+        if args.mjx:
+            sys_ff = env.combination_sys(comb)
+            sys_pd = sys_ff.replace(ff_coeffs=0.0 * sys_ff.ff_coeffs, ff_adapt_per_cycle=0.0 * sys_ff.ff_adapt_per_cycle)
+            for c, sy in (("pd", sys_pd), ("pd_ff", sys_ff)):
+                m = mjx_rollout(env, runner, sy, args.transient_s)
+                row[c]["mjx"] = {"tables_rate_rms": m["tables"], "switches_per_stride_control_rate": dict(zip(
+                    SPHERES, switches_per_stride(m["on"], env.dt, float(s.stride_time_s)).tolist()))}
         out["subjects"][s.subject_id] = row
         for c, v in row.items():
             print(f"{s.subject_id} {c:5s}: rate {v['tables_rate_rms']:.0f} (tables) / {v['physics_rate_rms']:.0f} (physics) "
                   f"N*m/s; switches per stride " + " ".join(f"{n} {x:.1f}" for n, x in v["switches_per_stride"].items())
                   + f"; near a switch {100 * v['rate_share_near_switches']:.0f} % of the rate's mean square in "
                   f"{100 * v['time_share_near_switches']:.0f} % of the time", flush=True)
+            if "mjx" in v:
+                print(f"  MJX: rate {v['mjx']['tables_rate_rms']:.0f} (tables) N*m/s; switches per stride (control rate) "
+                      + " ".join(f"{n} {x:.1f}" for n, x in v["mjx"]["switches_per_stride_control_rate"].items()), flush=True)
     out["elapsed_s"] = time.time() - t0
     write_text(pathlib.Path(args.out), json.dumps(json_safe(out), indent=1, allow_nan=False))
     print(f"wrote {args.out} in {out['elapsed_s']:.0f} s")

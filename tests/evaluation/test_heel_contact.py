@@ -50,3 +50,32 @@ def test_bad_arguments_are_refused(argv, tmp_path):
     with pytest.raises(SystemExit, match="--bins must be >= 1"):
         hc.main(argv + ["--out", str(tmp_path / "o.json")])
     assert not (tmp_path / "o.json").exists()
+
+
+def test_spheres_touch_below_their_radius():
+    np.testing.assert_array_equal(hc.spheres_touching(np.array([[0.019, 0.02, 0.021, -0.001]]), 0.02),
+                                  [[True, False, False, True]])
+
+
+def test_the_mjx_walker_keeps_a_foot_on_the_belt_and_lands_each_heel_every_stride():
+    """Plain PD on the MJX walker (2014015, the rig, deterministic reset), 4 s after 1 s: some sphere is within 1 mm
+    of the belt at almost every control step (measured: 99.5 %; touching, i.e. below its radius, 80 %: the 80 %-unloaded
+    stance heel hovers within 0.1 mm of the surface), and each heel lands and leaves at least once per stride (a
+    broken contact reading, always or never touching, would switch 0 times)."""
+    from gait_mjx.config import apply_overrides
+    from gait_mjx.data.reference import default_reference_path, load_references
+    from gait_mjx.envs.walker_env import WalkerEnv
+    from gait_mjx.training.config import rehab_env_config
+
+    over = ["control.feedforward_iterations=0", "control.residual_scale_nm=0", "reset.random_phase=false",
+            "reset.noise_q_rad=0", "reset.noise_dq_radps=0"]
+    subject = load_references(default_reference_path(), ["2014015"])
+    env = WalkerEnv(apply_overrides(rehab_env_config(), over), subject)
+    runner = hc.mjx_runner(env, 5.0)
+    m = hc.mjx_rollout(env, runner, env.combination_sys(0), transient_s=1.0)
+    assert m["on"].shape[1] == len(hc.SPHERES) and np.isfinite(m["tables"]) and m["tables"] > 0
+    z = np.asarray(runner(env.combination_sys(0))[0])[100:]  # the spheres' centre heights after the 1 s
+    assert (z.min(axis=1) < float(env.config.model.contact_radius_m) + 0.001).mean() > 0.95
+    switches = hc.switches_per_stride(m["on"], env.dt, float(subject[0].stride_time_s))
+    heels = [hc.SPHERES.index("heel_r"), hc.SPHERES.index("heel_l")]
+    assert np.all(switches[heels] >= 1.9)
