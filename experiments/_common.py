@@ -50,6 +50,46 @@ def score_pd_ff(env, combination: int, start, ff, seconds: float, transient_s: f
             "stayed_up": ok}
 
 
+def c_twin_record(env, combination: int, start, ff, seconds: float, sample=None) -> dict:
+    """The env's law with feedforward ``ff`` (None: plain PD) and a zero residual on the MuJoCo C twin of ``env``
+    from ``start``, ``seconds`` of control steps. Per physics step (after it): its phase ``phase`` [N], the applied
+    torques ``tau`` [N, n_act] (N*m) and, with ``sample``, ``samples``: what ``sample(walker)`` returned. Per control
+    step: its applied torque ``last`` [T, n_act] (its last physics step's, the tables' sampling) and the phase of its
+    last physics step ``last_phase`` [T]. Also the walker's ``stride_time_s``."""
+    import numpy as np
+
+    from gait_mjx.envs.mujoco_c import CWalker
+
+    w = CWalker(env, combination)
+    w.set_state(start)
+    w.set_feedforward(ff)
+    taus, phases, samples, last, last_phase = [], [], [], [], []
+    rate = env.physics_dt / w.stride_time_s
+    for _ in range(int(round(seconds / env.dt))):
+        phase0, sub = w.phase, iter(range(env.substeps))
+
+        def record():
+            phases.append((phase0 + next(sub) * rate) % 1.0)
+            taus.append(np.array(w.data.ctrl, np.float64))
+            if sample is not None:
+                samples.append(sample(w))
+
+        last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
+        last_phase.append(phases[-1])
+    return {"phase": np.asarray(phases), "tau": np.asarray(taus), "samples": samples, "last": np.asarray(last),
+            "last_phase": np.asarray(last_phase), "stride_time_s": w.stride_time_s}
+
+
+def nominal_starts(env):
+    """Per subject of ``env``: (the subject, its nominal combination, the ILC's start there, its kept feedforward
+    [n_act, 2H+1] N*m, zeros for a subject kept at plain PD), the starts reset in one call."""
+    import numpy as np
+
+    combos = [env.nominal_combination(i) for i in range(len(env.subjects))]
+    for s, comb, start in zip(env.subjects, combos, env.feedforward_start_states(combos)):
+        yield s, comb, start, np.asarray(env.feedforward_coeffs[s.subject_id], np.float64)
+
+
 def device_kind() -> str:
     """The first JAX device's kind ("NVIDIA H100 80GB HBM3", "cpu")."""
     import jax

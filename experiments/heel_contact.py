@@ -39,6 +39,8 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments._common import c_twin_record, nominal_starts  # noqa: E402
+
 SPHERES = ("heel_r", "toe_r", "heel_l", "toe_l")  # the walker's contact geoms (gait_mjx.envs.walker_model)
 
 
@@ -84,31 +86,15 @@ def rollout(env, combination: int, start, ff, seconds: float, transient_s: float
     after ``transient_s`` the phase, the applied torques, and each sphere's contact and normal force."""
     import mujoco
 
-    from gait_mjx.envs.mujoco_c import CWalker
-
-    w = CWalker(env, combination)
-    w.set_state(start)
-    w.set_feedforward(ff)
-    geoms = np.array([mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in SPHERES])
+    model = env.mj_models[combination]
+    geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in SPHERES])
     if np.any(geoms < 0):
         raise SystemExit(f"the walker model has no geoms named {SPHERES}")
-    phases, taus, ons, fzs, last = [], [], [], [], []
-    rate = env.physics_dt / w.stride_time_s
-    for _ in range(int(round(seconds / env.dt))):
-        phase0, sub = w.phase, iter(range(env.substeps))
-
-        def record():
-            phases.append((phase0 + next(sub) * rate) % 1.0)
-            taus.append(np.array(w.data.ctrl, np.float64))
-            on, fz = sphere_contacts(w.model, w.data, geoms)
-            ons.append(on)
-            fzs.append(fz)
-
-        last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
+    r = c_twin_record(env, combination, start, ff, seconds, sample=lambda w: sphere_contacts(w.model, w.data, geoms))
     skip, skip_c = int(round(transient_s / env.physics_dt)), int(round(transient_s / env.dt))
-    lastc = np.asarray(last)[skip_c:]
-    return {"phase": np.asarray(phases)[skip:], "tau": np.asarray(taus)[skip:], "on": np.asarray(ons)[skip:],
-            "fz": np.asarray(fzs)[skip:], "stride_time_s": w.stride_time_s,
+    lastc = r["last"][skip_c:]
+    return {"phase": r["phase"][skip:], "tau": r["tau"][skip:], "on": np.asarray([o for o, _ in r["samples"]])[skip:],
+            "fz": np.asarray([f for _, f in r["samples"]])[skip:], "stride_time_s": r["stride_time_s"],
             "tables": float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))}
 
 
@@ -206,10 +192,7 @@ def main(argv=None) -> int:
            "overrides": args.set, "mjx": args.mjx, "support_fraction": config.support.fraction, "seconds": args.seconds,
            "transient_s": args.transient_s, "window_s": args.window_s, "spheres": list(SPHERES), "subjects": {}}
     runner = mjx_runner(env, args.seconds) if args.mjx else None
-    for i, s in enumerate(subjects):
-        comb = env.nominal_combination(i)
-        start = env.feedforward_start_states([comb])[0]
-        ff = np.asarray(env.feedforward_coeffs[s.subject_id], np.float64)  # a subject kept at plain PD: zeros, held
+    for s, comb, start, ff in nominal_starts(env):  # ff: zeros for a subject kept at plain PD, held
         row = {c: summarise(rollout(env, comb, start, f, args.seconds, args.transient_s), env.physics_dt, args.bins,
                             args.window_s, knees) for c, f in (("pd", None), ("pd_ff", ff))}
         if args.mjx:

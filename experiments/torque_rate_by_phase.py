@@ -32,35 +32,21 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments._common import c_twin_record, nominal_starts  # noqa: E402
+
 
 def rollout(env, combination: int, start, ff, seconds: float, transient_s: float) -> dict:
     """One C-twin rollout of the env's law with feedforward ``ff`` (None: plain PD): per-physics-step torques."""
-    from gait_mjx.envs.mujoco_c import CWalker
-
-    w = CWalker(env, combination)
-    w.set_state(start)
-    w.set_feedforward(ff)
-    taus, phases, last, last_phase = [], [], [], []
-    rate = env.physics_dt / w.stride_time_s
-    steps = int(round(seconds / env.dt))
-    for _ in range(steps):
-        phase0, sub = w.phase, iter(range(env.substeps))
-
-        def record():
-            phases.append((phase0 + next(sub) * rate) % 1.0)
-            taus.append(np.array(w.data.ctrl, np.float64))
-
-        last.append(np.array(w.control_step(np.zeros(env.action_size), record), np.float64))
-        last_phase.append(phases[-1])
+    r = c_twin_record(env, combination, start, ff, seconds)
     skip = int(round(transient_s / env.physics_dt))
-    tau, ph = np.asarray(taus)[skip:], np.asarray(phases)[skip:]
+    tau, ph = r["tau"][skip:], r["phase"][skip:]
     sq_joint = np.square(np.diff(tau, axis=0) / env.physics_dt)  # [T-1, n_act]: the step into each step
     sq = sq_joint.mean(axis=1)  # mean over joints, as the eval
     skip_c = int(round(transient_s / env.dt))
-    lastc = np.asarray(last)[skip_c:]
+    lastc = r["last"][skip_c:]
     tables = float(np.sqrt(np.mean(np.square(np.diff(lastc, axis=0) / env.dt))))
     return {"sq": sq, "sq_joint": sq_joint, "phase": ph[1:], "physics": float(np.sqrt(np.mean(sq))), "tables": tables,
-            "last": lastc, "last_phase": np.asarray(last_phase)[skip_c:]}
+            "last": lastc, "last_phase": r["last_phase"][skip_c:]}
 
 
 def band_rms(d: np.ndarray, dt: float, bands_hz) -> dict:
@@ -143,10 +129,7 @@ def main(argv=None) -> int:
     out = {"command": " ".join(["python", "experiments/torque_rate_by_phase.py"] + (argv if argv is not None else sys.argv[1:])),
            "gains": {k: getattr(config.control, k) for k in ("kp_hip", "kd_hip", "kp_knee", "kd_knee")},
            "seconds": args.seconds, "transient_s": args.transient_s, "bins": args.bins, "subjects": {}}
-    for i, s in enumerate(subjects):
-        comb = env.nominal_combination(i)
-        start = env.feedforward_start_states([comb])[0]
-        ff = np.asarray(env.feedforward_coeffs[s.subject_id], np.float64)  # a subject kept at plain PD: zeros, held
+    for s, comb, start, ff in nominal_starts(env):  # ff: zeros for a subject kept at plain PD, held
         pd, pdff = (rollout(env, comb, start, f, args.seconds, args.transient_s) for f in (None, ff))
         (ms_pd, sh_pd), (ms_ff, sh_ff) = by_phase(pd, args.bins), by_phase(pdff, args.bins)
         # excess mean square per bin, weighted by the bin's share of the time, so the bins' excesses sum to the whole

@@ -208,6 +208,13 @@ def compile_lowered(name: str, lowered, key=None):
     return (lowered() if callable(lowered) else lowered).compile()
 
 
+def _hip_knee_rmse(sq, scored_steps: int) -> np.ndarray:
+    """[N, 2]: the (hip, knee) RMSE (rad, mean of the two legs) from the check program's summed squared errors
+    ``sq`` [N, 4] (hip_r, knee_r, hip_l, knee_l) over ``scored_steps`` control steps."""
+    rm = np.sqrt(np.asarray(sq, np.float64) / max(scored_steps, 1))
+    return np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
+
+
 def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float,
                  compiler=compile_lowered, adapt=None) -> np.ndarray:
     """PD + feedforward with a zero residual on the MJX walker, one batched rollout over slots.
@@ -224,15 +231,14 @@ def check_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, 
     state0 = stack_states(starts)
     key = check_key(env, combinations, seconds, transient_s, sys_v, state0)
     fell, sq = jax.device_get(compiler("check", lambda: program.lower(sys_v, state0), key)(sys_v, state0))
-    rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
-    out = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
+    out = _hip_knee_rmse(sq, steps - skip)
     out[np.asarray(fell)] = np.inf
     return out
 
 
 def check_rates_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: float, transient_s: float,
                        adapt=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``check_on_mjx``'s rollout (the same slots and arguments), also timing the torque's smoothness: (the (hip,
+    """``check_on_mjx``'s rollout (the same slots and arguments), also measuring the torque's smoothness: (the (hip,
     knee) RMSE [N, 2] rad, the torque-rate RMS over the actuated joints [N] N*m/s at the control rate (the tables'
     sampling) and [N] at the physics rate, both after ``transient_s``, and [N] whether the slot fell or went
     non-finite; a fallen slot's numbers stop where it fell). A diagnostic (``experiments/feedforward_candidates_rate.py``),
@@ -241,9 +247,7 @@ def check_rates_on_mjx(env, combinations, starts, coeffs: np.ndarray, seconds: f
 
     program, sys_v, steps, skip = _check_inputs(env, combinations, coeffs, seconds, transient_s, adapt, rates=True)
     fell, sq, rate_c, rate_p = jax.device_get(program(sys_v, stack_states(starts)))
-    rm = np.sqrt(np.asarray(sq, np.float64) / max(steps - skip, 1))
-    err = np.stack([rm[:, [0, 2]].mean(axis=1), rm[:, [1, 3]].mean(axis=1)], axis=1)
-    return (err, np.sqrt(np.asarray(rate_c, np.float64) / max(steps - skip - 1, 1)),
+    return (_hip_knee_rmse(sq, steps - skip), np.sqrt(np.asarray(rate_c, np.float64) / max(steps - skip - 1, 1)),
             np.sqrt(np.asarray(rate_p, np.float64) / max(steps - skip, 1)), np.asarray(fell))
 
 
