@@ -1,4 +1,5 @@
-"""``gait-mjx data build|show|angles``: references from motion capture, their table and figures, per-frame angles."""
+"""``gait-mjx data build|show|retime|angles``: references from motion capture, their table and figures, the same gaits at
+other treadmill speeds, per-frame angles."""
 
 from __future__ import annotations
 
@@ -40,6 +41,15 @@ def register(subparsers) -> None:
     s.add_argument("--figures", default=None, metavar="DIR", help="write PNG figures (angles +-1 sd, heights) here")
     s.add_argument("--dpi", type=int, default=110, help="figure resolution (default 110)")
     s.set_defaults(func=_show)
+
+    r = sub.add_parser("retime", help="a reference file's subjects played at other treadmill speeds (the pattern time-scaled)")
+    r.add_argument("file", help="reference file (JSON)")
+    r.add_argument("--speed-scales", type=float, nargs="+", required=True, metavar="K",
+                   help="speed factors (1 keeps a subject as it is; 0.65 plays its pattern at 65 %% of its speed, the "
+                        "stride time / 0.65: a treadmill gait trainer's slower belt)")
+    r.add_argument("--subjects", nargs="*", default=None, help="subject ids to retime (default: all)")
+    r.add_argument("--out", required=True, help="reference file to write (JSON): every subject at every scale")
+    r.set_defaults(func=_retime)
 
     a = sub.add_parser("angles", help="per-frame sagittal angles of one trial as CSV (degrees)")
     a.add_argument("trial", help="trial file (.c3d, .trc, .csv)")
@@ -128,6 +138,25 @@ def _show(args) -> int:
 
         for f in write_figures(refs, args.figures, dpi=args.dpi):
             print(f"figure: {f}")
+    return 0
+
+
+def _retime(args) -> int:
+    import json
+
+    from gait_mjx.data.reference import load_references, retimed_references, save_references
+    from gait_mjx.io_atomic import refuse_input_as_output
+
+    refuse_input_as_output(args.out, [args.file], "--out")
+    refs = load_references(args.file, args.subjects)
+    out = retimed_references(refs, args.speed_scales, where=f"{args.file}: --speed-scales")
+    attribution = json.loads(pathlib.Path(args.file).read_text()).get("attribution", "")
+    scales = " ".join(f"{k:g}" for k in args.speed_scales)
+    save_references(args.out, out, attribution=f"{attribution} Retimed by gait-mjx data retime (speed scales {scales}: "
+                                                f"each pattern over the gait phase kept, its stride time divided by the scale).",
+                    harmonics=out[0].harmonics, built_by="gait-mjx data retime",
+                    settings={"source": str(args.file), "speed_scales": [float(k) for k in args.speed_scales]})
+    print(f"wrote {args.out}: {len(out)} subjects ({len(refs)} x {len(args.speed_scales)} speed scales)")
     return 0
 
 

@@ -194,6 +194,44 @@ def load_references(path: str | pathlib.Path, subject_ids: Sequence[str] | None 
     return [by_id[str(i)] for i in subject_ids]
 
 
+RETIMED_SEPARATOR = "@"  # a retimed copy's id: "<subject>@<speed scale>x", e.g. "2014001@0.65x"
+
+
+def retimed(ref: SubjectReference, speed_scale: float, where: str = "retime") -> SubjectReference:
+    """``ref`` walked at ``speed_scale`` x its speed, as a treadmill gait trainer plays a recorded pattern at the
+    belt speed a therapist sets: the joint and height patterns over the gait phase are kept, the stride time is
+    divided by ``speed_scale`` and the speed multiplied by it (so the stride length stays the subject's). A time
+    scaling of the measured gait, not a measured slow gait: a person walking slower also changes the pattern. The id
+    becomes ``"<id>@<scale>x"``; in ``characteristics`` the speed, stride time and cadence are the retimed ones, and
+    ``retimed`` holds the source id, the scale and the measured speed and stride time. Refuses a scale that is not
+    finite and positive, or one that takes the stride time or speed out of ``SubjectReference.validate``'s ranges,
+    naming ``where``, the subject and the field."""
+    s = float(speed_scale)
+    if not (math.isfinite(s) and s > 0.0):
+        raise ReferenceError(f"{where}: speed scale {speed_scale!r} for subject {ref.subject_id!r} must be finite and > 0")
+    if RETIMED_SEPARATOR in ref.subject_id:
+        raise ReferenceError(f"{where}: subject {ref.subject_id!r} is already retimed; retime its source instead")
+    c = dict(ref.characteristics)
+    c.update(speed_mps=ref.speed_mps * s, stride_time_s=ref.stride_time_s / s,
+             retimed={"source_subject_id": ref.subject_id, "speed_scale": s,
+                      "measured_speed_mps": ref.speed_mps, "measured_stride_time_s": ref.stride_time_s})
+    if "cadence_steps_per_min" in c:
+        c["cadence_steps_per_min"] = float(c["cadence_steps_per_min"]) * s
+    out = dataclasses.replace(ref, subject_id=f"{ref.subject_id}{RETIMED_SEPARATOR}{s:g}x", speed_mps=ref.speed_mps * s,
+                              stride_time_s=ref.stride_time_s / s, characteristics=c)
+    out.validate(f"{where} (speed scale {s:g})")
+    return out
+
+
+def retimed_references(subjects: Sequence[SubjectReference], speed_scales: Sequence[float],
+                       where: str = "retime") -> list[SubjectReference]:
+    """Every subject at every scale of ``speed_scales`` (1 keeps the subject as it is, under its own id), subject by
+    subject in the order given."""
+    if not speed_scales:
+        raise ReferenceError(f"{where}: no speed scales given")
+    return [s if float(k) == 1.0 else retimed(s, k, where) for s in subjects for k in speed_scales]
+
+
 def default_reference_path() -> pathlib.Path:
     """The shipped default reference file (five subjects of the shared data set)."""
     return pathlib.Path(__file__).resolve().parents[2] / "assets" / "references" / "default.json"
