@@ -1,6 +1,7 @@
 """Per member of one or more `gait-mjx train --sweep` runs: each subject's final in-loop torque-rate RMS against its
 program's plain PD, how many subjects are smoother, and (with `run.eval_mass_scales`) the worst change at +-5 % link
-mass; pooled per value of the swept keys over every sweep given (seeds of several calls side by side).
+mass; pooled per value of the swept keys over every sweep given (seeds of several calls side by side), with each
+subject's median rate, its plain PD's and the members below it (``per_subject``).
 
     python experiments/sweep_smoothness.py SWEEP_DIR [SWEEP_DIR ...] [--subject 2014015]
         [--out experiments/results/sweep_smoothness_gpu.json]
@@ -60,6 +61,18 @@ def program_rows(sweep_dir: pathlib.Path, subject: str) -> list[dict]:
     return rows
 
 
+def per_subject(rows: list[dict]) -> dict:
+    """Per subject over ``rows`` (members): the median and range of its final rate, its programs' plain PD (median),
+    and how many members are below their own program's plain PD."""
+    out = {}
+    for s in rows[0]["torque_rate_rms"]:
+        rate = [r["torque_rate_rms"][s] for r in rows]
+        out[s] = {"rate_median": statistics.median(rate), "rate_range": [min(rate), max(rate)],
+                  "pd_rate_median": statistics.median(r["pd_torque_rate_rms"][s] for r in rows),
+                  "members_below_pd": sum(r["torque_rate_rms"][s] < r["pd_torque_rate_rms"][s] for r in rows)}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep_dirs", nargs="+")
@@ -94,6 +107,7 @@ def main(argv=None) -> int:
             "mass_worst_hip_pct_range": [min(hips), max(hips)] if hips else None,
             "members_mass_hip_within_8pct": sum(h < hip_limit for h in hips) if hips else None,
             "mass_worst_knee_pct_max": max(knees) if knees else None,
+            "per_subject": per_subject(rs),
         })
     write_study(args.out, "gait_mjx.sweep_smoothness/1", "sweep_smoothness.py", argv, args, summary, rows)
     return 0
