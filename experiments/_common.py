@@ -9,23 +9,24 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def config_and_subjects(name: str | None, overrides: list[str]):
-    """(config name, TrainConfig, subjects of the shipped default reference) as ``gait-mjx train`` builds them."""
+def config_and_subjects(name: str | None, overrides: list[str], reference=None):
+    """(config name, TrainConfig, subjects of ``reference`` (default: the shipped default reference)) as ``gait-mjx
+    train`` builds them."""
     from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.configs import build_config, default_config_name
 
     name = name or default_config_name()
     cfg = build_config(name, overrides)
-    return name, cfg, load_references(default_reference_path(), list(cfg.run.subjects) or None)
+    return name, cfg, load_references(reference or default_reference_path(), list(cfg.run.subjects) or None)
 
 
-def candidates_env(config_name: str | None, overrides: list[str]):
+def candidates_env(config_name: str | None, overrides: list[str], reference=None):
     """(config name, TrainConfig, the env of ``gait-mjx train`` with every subject's feedforward learnt, and per
     combination ``(combination, start state, subject id, mass scale, FeedforwardResult)``): what the scripts that run
     every ILC candidate start from. Exits with a one-line error for a config without the feedforward."""
     from gait_mjx.training.run import make_env
 
-    name, cfg, subjects = config_and_subjects(config_name, overrides)
+    name, cfg, subjects = config_and_subjects(config_name, overrides, reference)
     env = make_env(cfg, subjects)
     if not env.uses_feedforward:
         raise SystemExit(f"config {name!r}: control.feedforward_iterations = 0, there are no candidates to compare")

@@ -1,6 +1,6 @@
 """Every ILC iteration's feedforward of each subject on its walker: tracking against torque rate, beside plain PD.
 
-    .venv/bin/python experiments/feedforward_candidates_rate.py [--config cpu] [--out FILE] [KEY=VALUE ...]
+    .venv/bin/python experiments/feedforward_candidates_rate.py [--config cpu] [--reference FILE] [--out FILE] [KEY=VALUE ...]
 
 The env of ``gait-mjx train`` (its config's subjects x ``run.mass_scales``) learns each subject's feedforward
 on the nominal walker as always; then every candidate (iteration 0 ... the last, each adapting online as the
@@ -29,6 +29,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", default="cpu")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--reference", default=None, help="reference file of the subjects (default: the shipped default)")
     ap.add_argument("set", nargs="*", help="config overrides KEY=VALUE")
     args = ap.parse_args(argv)
 
@@ -36,7 +37,7 @@ def main(argv=None) -> int:
 
     from gait_mjx.envs.feedforward import check_rates_on_mjx
 
-    name, cfg, env, per_combination = candidates_env(args.config, args.set)
+    name, cfg, env, per_combination = candidates_env(args.config, args.set, args.reference)
     combos, starts, coeffs, adapt, tags = [], [], [], [], []
     for c, start, sid, scale, res in per_combination:
         for k, cand in enumerate(res.candidates):
@@ -60,7 +61,7 @@ def main(argv=None) -> int:
             if r["subject"] == sid and r["mass_scale"] == 1.0 and r["candidate"] != "pd_held":
                 print(f"  {r['candidate']:>2}{'*' if r['kept'] else ' '} {r['hip_rmse_rad']:.4f} / {r['knee_rmse_rad']:.4f}"
                       f"  rate {r['torque_rate_rms_control']:.0f} / {r['torque_rate_rms_physics']:.0f}")
-    doc = {"config": name, "overrides": list(args.set), "check_s": ctl.feedforward_check_s,
+    doc = {"config": name, "overrides": list(args.set), "reference": args.reference, "check_s": ctl.feedforward_check_s,
            "transient_s": ctl.feedforward_transient_s, "rollout_s": time.monotonic() - t0, "rows": rows}
     write_results(doc, args.out, "feedforward_candidates_rate", device_kind())
     return 0
