@@ -211,14 +211,15 @@ def retimed(ref: SubjectReference, speed_scale: float, where: str = "retime") ->
         raise ReferenceError(f"{where}: speed scale {speed_scale!r} for subject {ref.subject_id!r} must be finite and > 0")
     if RETIMED_SEPARATOR in ref.subject_id:
         raise ReferenceError(f"{where}: subject {ref.subject_id!r} is already retimed; retime its source instead")
+    speed, stride = ref.speed_mps * s, ref.stride_time_s / s
     c = dict(ref.characteristics)
-    c.update(speed_mps=ref.speed_mps * s, stride_time_s=ref.stride_time_s / s,
+    c.update(speed_mps=speed, stride_time_s=stride,
              retimed={"source_subject_id": ref.subject_id, "speed_scale": s,
                       "measured_speed_mps": ref.speed_mps, "measured_stride_time_s": ref.stride_time_s})
     if "cadence_steps_per_min" in c:
         c["cadence_steps_per_min"] = float(c["cadence_steps_per_min"]) * s
-    out = dataclasses.replace(ref, subject_id=f"{ref.subject_id}{RETIMED_SEPARATOR}{s:g}x", speed_mps=ref.speed_mps * s,
-                              stride_time_s=ref.stride_time_s / s, characteristics=c)
+    out = dataclasses.replace(ref, subject_id=f"{ref.subject_id}{RETIMED_SEPARATOR}{s:g}x", speed_mps=speed,
+                              stride_time_s=stride, characteristics=c)
     out.validate(f"{where} (speed scale {s:g})")
     return out
 
