@@ -41,7 +41,6 @@ def assemble(
     """Metrics of every record -> the results dict (per subject, comparison, overall, robustness,
     generalisation). ``records[(subject_id, mass_scale, controller)]``; every subject needs the nominal
     scale 1.0 for both controllers."""
-    by_id = {s.subject_id: s for s in subjects}
     trained_ids = set(trained_ids)
     dt = next(iter(records.values())).dt
     results: dict[str, Any] = {
@@ -63,55 +62,24 @@ def assemble(
         "subjects": {},
         "notes": [],
     }
-    for (sid, _, _), rec in records.items():
-        rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps,
-                                        subject_stride_s=by_id[sid].stride_time_s)
+    add_metrics(records, subjects, cycles)
 
     # nominal: per subject ("pd_ff", PD + feedforward without the residual, where the env has a feedforward)
-    ctrls = ("policy", "pd") + (("pd_ff",) if any(k[2] == "pd_ff" for k in records) else ())
+    ctrls = controllers_of(records)
     no_cycles: list[str] = []
     for s in subjects:
         sid = s.subject_id
         entry: dict[str, Any] = {
             "trained_on": sid in trained_ids,
             "reference": {"speed_mps": s.speed_mps, "stride_time_s": s.stride_time_s, "height_m": s.height_m, "mass_kg": s.mass_kg},
+            **controller_entries(records, sid, ctrls),
         }
-        for ctrl in ctrls:
-            m = dict(records[(sid, NOMINAL, ctrl)].metrics)
-            m["falls"] = int(m["fell"])
-            entry[ctrl] = m
-        entry["comparison"] = _compare(entry["policy"], entry["pd"])
-        if "pd_ff" in entry:
-            entry["comparison_pd_ff"] = _compare(entry["policy"], entry["pd_ff"])
         results["subjects"][sid] = entry
-        for ctrl in ("policy", "pd"):
-            m = entry[ctrl]
-            ratio = m.get("speed_ratio")
-            if ratio is not None and not (0.5 <= ratio <= 1.5):
-                results["notes"].append(
-                    f"{sid} / {ctrl}: walks at {m['speed_mps']:.2f} m/s against the subject's {s.speed_mps:.2f} m/s "
-                    f"({100 * ratio:.0f} %) - not the subject's gait, whatever its tracking numbers say"
-                )
-            ns = m["cycles"].get("not_strides", 0)
-            if ns:
-                durs = ", ".join(f"{x:.2f}" for x in m["cycles"]["not_stride_durations_s"][:6])
-                results["notes"].append(
-                    f"{sid} / {ctrl}: {ns} cycle(s) of {durs} s are not strides (the subject's stride is "
-                    f"{s.stride_time_s:.2f} s +- {100 * cycles.stride_tolerance_frac:.0f} %): not counted as stable cycles"
-                )
-            if not m["cycles"]["enough"]:
-                if m["cycles"]["kept"] == 0 and m["fell"]:
-                    no_cycles.append(f"{sid} {ctrl} ({m['fall_time_s']:.2f} s)")
-                    continue
-                why = f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "too few foot strikes"
-                results["notes"].append(
-                    f"{sid} / {ctrl}: {m['cycles']['kept']} of {cycles.keep_cycles} stable cycles ({why}); its numbers "
-                    f"are over the cycles found" + ("" if m["cycles"]["kept"] else " - none, so no tracking numbers")
-                )
+        notes, fell = subject_notes(s, entry, cycles)
+        results["notes"].extend(notes)
+        no_cycles.extend(fell)
     if no_cycles:
-        results["notes"].append(
-            "fell before a stable cycle (no tracking numbers; see the whole-record table): " + ", ".join(no_cycles)
-        )
+        results["notes"].append(no_cycles_note(no_cycles))
     trained_entries = {k: v for k, v in results["subjects"].items() if v["trained_on"]}
     results["overall"] = _overall(trained_entries or results["subjects"])
     results["overall"]["subjects"] = sorted(trained_entries or results["subjects"])
@@ -127,6 +95,74 @@ def assemble(
         results["generalisation"]["trained_overall"] = _overall({k: v for k, v in results["subjects"].items() if v["trained_on"]})
 
     return results
+
+
+def add_metrics(records: dict[tuple[str, float, str], Record], subjects: Sequence, cycles: M.CycleConfig) -> None:
+    """Set every record's ``metrics`` (``metrics.walker_metrics`` against its subject's speed and stride, ``subjects``
+    holding every subject of ``records``)."""
+    by_id = {s.subject_id: s for s in subjects}
+    for (sid, _, _), rec in records.items():
+        rec.metrics = M.walker_metrics(rec.signals, rec.dt, cycles, subject_speed_mps=by_id[sid].speed_mps,
+                                        subject_stride_s=by_id[sid].stride_time_s)
+
+
+def controllers_of(records: dict[tuple[str, float, str], Record]) -> tuple[str, ...]:
+    """The controllers of ``records``: policy and plain PD, and PD + feedforward ("pd_ff") where any walker has it."""
+    return ("policy", "pd") + (("pd_ff",) if any(k[2] == "pd_ff" for k in records) else ())
+
+
+def controller_entries(records: dict[tuple[str, float, str], Record], sid: str, ctrls: Sequence[str]) -> dict[str, Any]:
+    """One subject's per-controller part of its results entry at the nominal mass (its records' ``metrics`` already
+    computed): each controller's metrics with ``falls``, then ``comparison`` (policy against PD) and, with PD +
+    feedforward, ``comparison_pd_ff``."""
+    entry: dict[str, Any] = {}
+    for ctrl in ctrls:
+        m = dict(records[(sid, NOMINAL, ctrl)].metrics)
+        m["falls"] = int(m["fell"])
+        entry[ctrl] = m
+    entry["comparison"] = _compare(entry["policy"], entry["pd"])
+    if "pd_ff" in entry:
+        entry["comparison_pd_ff"] = _compare(entry["policy"], entry["pd_ff"])
+    return entry
+
+
+def subject_notes(s, entry: dict[str, Any], cycles: M.CycleConfig) -> tuple[list[str], list[str]]:
+    """The report's notes on one subject's policy and plain PD walkers (``entry``: its results entry): off the
+    subject's speed, cycles that are not strides, too few stable cycles. Returns (notes, the walkers that fell
+    before a stable cycle, for ``no_cycles_note``)."""
+    sid = s.subject_id
+    notes: list[str] = []
+    no_cycles: list[str] = []
+    for ctrl in ("policy", "pd"):
+        m = entry[ctrl]
+        ratio = m.get("speed_ratio")
+        if ratio is not None and not (0.5 <= ratio <= 1.5):
+            notes.append(
+                f"{sid} / {ctrl}: walks at {m['speed_mps']:.2f} m/s against the subject's {s.speed_mps:.2f} m/s "
+                f"({100 * ratio:.0f} %) - not the subject's gait, whatever its tracking numbers say"
+            )
+        ns = m["cycles"].get("not_strides", 0)
+        if ns:
+            durs = ", ".join(f"{x:.2f}" for x in m["cycles"]["not_stride_durations_s"][:6])
+            notes.append(
+                f"{sid} / {ctrl}: {ns} cycle(s) of {durs} s are not strides (the subject's stride is "
+                f"{s.stride_time_s:.2f} s +- {100 * cycles.stride_tolerance_frac:.0f} %): not counted as stable cycles"
+            )
+        if not m["cycles"]["enough"]:
+            if m["cycles"]["kept"] == 0 and m["fell"]:
+                no_cycles.append(f"{sid} {ctrl} ({m['fall_time_s']:.2f} s)")
+                continue
+            why = f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "too few foot strikes"
+            notes.append(
+                f"{sid} / {ctrl}: {m['cycles']['kept']} of {cycles.keep_cycles} stable cycles ({why}); its numbers "
+                f"are over the cycles found" + ("" if m["cycles"]["kept"] else " - none, so no tracking numbers")
+            )
+    return notes, no_cycles
+
+
+def no_cycles_note(no_cycles: Sequence[str]) -> str:
+    """The one note naming every walker that fell before a stable cycle (``subject_notes``' second list)."""
+    return "fell before a stable cycle (no tracking numbers; see the whole-record table): " + ", ".join(no_cycles)
 
 
 def _method_doc() -> dict[str, Any]:
