@@ -31,8 +31,10 @@ from gait_mjx.evaluation.plan import (  # noqa: F401  (EvaluationError, SimplePo
     perturbed_plan,
     plan_env_config,
     run_plan,
+    speeds_plan,
 )
 from gait_mjx.evaluation.results import NOMINAL, Record, assemble, perturbed_robustness, smoothness_over_starts  # noqa: F401  (Record: part of this API)
+from gait_mjx.evaluation.speeds import speeds_results
 
 
 # ----------------------------------------------------------------------------------------------
@@ -148,7 +150,9 @@ def evaluate(
     (``perturbed_plan``), after the main rollouts and apart from them: ``results["robustness_perturbed"]``; the
     held-out subjects from the same starts at the nominal mass, in rollouts of their own (``heldout_perturbed_plan``):
     ``results["heldout_perturbed"]``; and the torque rate of both over the starts (``results.smoothness_over_starts``):
-    ``results["smoothness_perturbed"]``.
+    ``results["smoothness_perturbed"]``. With ``plan.retimed`` (``gait-mjx eval --speed-scales``) those walkers run
+    last, at the nominal mass in rollouts of their own (``speeds_plan``): ``results["retimed"]``
+    (``speeds.speeds_results``), in none of the other sections.
 
     ``video``: number of subjects whose policy rollout is rendered (0 = none). Returns the results dict
     (what metrics.json holds)."""
@@ -160,15 +164,7 @@ def evaluate(
     subjects, scales, cycles = list(plan.subjects), plan.mass_scales, plan.cycles
     env_cfg = plan_env_config(policy.env_config, plan.reset)
     rollouts = run_plan(policy, plan, log)
-
-    records: dict[tuple[str, float, str], Record] = {}
-    for r in rollouts:
-        for i, slot in enumerate(r.slots):
-            hc = getattr(r.env.combination_sys(slot["combination"]), "height_coeffs", None)
-            records[(slot["subject_id"], slot["mass_scale"], slot["controller"])] = Record(
-                r.walker(i), r.dt, model=r.env.mj_models[slot["combination"]],
-                height_coeffs=None if hc is None else np.asarray(hc, np.float64),
-            )
+    records = records_of(rollouts)
     results = assemble(records, subjects, trained_ids, scales, cycles, run_dir=run_dir, reference_source=reference_source)
     results["protocol"]["deterministic_reset"] = plan.reset == "deterministic"
     results["protocol"]["physics_dt_s"] = float(env_cfg.sim.timestep_s)  # the PD law's rate (the sampling section names it)
@@ -187,7 +183,11 @@ def evaluate(
     if pplan is not None or hplan is not None:
         results["smoothness_perturbed"] = smoothness_over_starts(
             [("trained", results.get("robustness_perturbed")), ("heldout", results.get("heldout_perturbed"))])
-    by_id = {s.subject_id: s for s in subjects}
+    splan = speeds_plan(plan)
+    if splan is not None:
+        results["retimed"], retimed_records = run_other_speeds(policy, splan, trained_ids, log)
+        records = {**records, **retimed_records}  # (for the per-subject figures)
+    by_id = {s.subject_id: s for s in subjects + list(plan.retimed)}
     if out_dir is not None:
         out_dir = pathlib.Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -202,6 +202,33 @@ def evaluate(
         log(f"eval: wrote {md} and {js}")
     results["elapsed_s"] = time.time() - t_start
     return results
+
+
+def records_of(rollouts) -> dict[tuple[str, float, str], Record]:
+    """{(subject_id, mass_scale, controller): Record} of every slot of ``rollouts`` (its signals, MuJoCo model and
+    reference heights)."""
+    records: dict[tuple[str, float, str], Record] = {}
+    for r in rollouts:
+        for i, slot in enumerate(r.slots):
+            hc = getattr(r.env.combination_sys(slot["combination"]), "height_coeffs", None)
+            records[(slot["subject_id"], slot["mass_scale"], slot["controller"])] = Record(
+                r.walker(i), r.dt, model=r.env.mj_models[slot["combination"]],
+                height_coeffs=None if hc is None else np.asarray(hc, np.float64),
+            )
+    return records
+
+
+def run_other_speeds(policy, plan: EvalPlan, trained_ids: Sequence[str], log: Callable[[str], None] = print,
+                     prefix: str = "eval, other speeds") -> tuple[dict[str, Any], dict]:
+    """Roll out ``plan`` (a ``speeds_plan``: the retimed walkers at the nominal mass; their feedforward learnt for
+    their own stride) and summarise it with ``speeds.speeds_results``; adds the time it took. Returns the group and
+    its records (for the figures)."""
+    t0 = time.time()
+    records = records_of(run_plan(policy, plan, log, prefix=prefix))
+    out = speeds_results(records, plan.subjects, trained_ids, plan.cycles)
+    out["elapsed_s"] = time.time() - t0
+    log(f"{prefix}: done in {out['elapsed_s']:.1f} s")
+    return out, records
 
 
 def run_perturbed_starts(policy, plan: EvalPlan, feedforward: dict | None = None, log: Callable[[str], None] = print,
@@ -236,7 +263,8 @@ def _figures(results, records, by_id, out_dir: pathlib.Path, run_dir, log) -> di
 
     fig_dir = out_dir / "figures"
     figs: dict[str, Any] = {"overall": {}, "subjects": {}}
-    for sid, entry in results["subjects"].items():
+    walkers = {**results["subjects"], **(results.get("retimed") or {}).get("subjects", {})}  # the other speeds' too
+    for sid, entry in walkers.items():
         recs = {}
         for ctrl in ("policy", "pd"):
             recs[ctrl] = records[(sid, NOMINAL, ctrl)].signals

@@ -82,10 +82,18 @@ class EvalPlan:
     # gait-mjx eval: after the main rollouts, the subjects run at every mass scale again from this many perturbed
     # starts (``perturbed_plan``; 0 = none)
     perturbed_starts: int = 0
+    # gait-mjx eval --speed-scales: the subjects retimed to other treadmill speeds (``speeds.retimed_walkers``), run
+    # after the main rollouts in rollouts of their own at the nominal mass (``speeds_plan``); none by default
+    retimed: tuple = ()
 
     def __post_init__(self):
         if not self.subjects:
             raise EvaluationError("no subjects to evaluate")
+        ids = [s.subject_id for s in self.retimed]
+        twice = sorted({i for i in ids if ids.count(i) > 1} | ({s.subject_id for s in self.subjects} & set(ids)))
+        if twice:
+            raise EvaluationError(f"--speed-scales: the retimed walkers {twice} are given twice or are among the subjects "
+                                  "(two scales that print alike, or a subject at that speed already)")
         check_perturbed_starts(self.perturbed_starts)
         if self.reset not in RESETS:
             raise EvaluationError(f"reset {self.reset!r}: expected one of {RESETS}")
@@ -98,10 +106,10 @@ class EvalPlan:
 
 def eval_plan(subjects: Sequence, trained_ids: Sequence[str] = (), mass_scales: Sequence[float] | None = None,
               cycles: CycleConfig = CycleConfig(), n_steps: int | None = None, deterministic_reset: bool = True,
-              perturbed_starts: int = 0) -> EvalPlan:
+              perturbed_starts: int = 0, retimed: Sequence = ()) -> EvalPlan:
     """``gait-mjx eval``'s plan: the trained subjects at every mass scale (robustness; the nominal one always
     added, default ``default_mass_scales()``), the others (held out) at the nominal one; policy, plain PD
-    and PD + feedforward. ``perturbed_starts``: see ``perturbed_plan``."""
+    and PD + feedforward. ``perturbed_starts``: see ``perturbed_plan``; ``retimed``: see ``speeds_plan``."""
     if not subjects:
         raise EvaluationError("no subjects to evaluate")
     scales = check_mass_scales(default_mass_scales() if mass_scales is None else mass_scales)
@@ -110,7 +118,8 @@ def eval_plan(subjects: Sequence, trained_ids: Sequence[str] = (), mass_scales: 
     trained = set(trained_ids)
     held_out = frozenset(s.subject_id for s in subjects if trained and s.subject_id not in trained)
     return EvalPlan(tuple(subjects), scales, held_out, cycles=cycles, n_steps=n_steps,
-                    reset="deterministic" if deterministic_reset else "training", perturbed_starts=perturbed_starts)
+                    reset="deterministic" if deterministic_reset else "training", perturbed_starts=perturbed_starts,
+                    retimed=tuple(retimed))
 
 
 def check_perturbed_starts(n) -> int:
@@ -132,7 +141,7 @@ def perturbed_plan(plan: EvalPlan) -> EvalPlan | None:
     if n == 0 or not subjects or len(plan.mass_scales) < 2:
         return None
     return dataclasses.replace(plan, subjects=subjects, nominal_only=frozenset(), seeds=tuple(range(1, n + 1)),
-                               reset="training", record_qpos=False, perturbed_starts=0)
+                               reset="training", record_qpos=False, perturbed_starts=0, retimed=())
 
 
 def heldout_perturbed_plan(plan: EvalPlan) -> EvalPlan | None:
@@ -145,7 +154,19 @@ def heldout_perturbed_plan(plan: EvalPlan) -> EvalPlan | None:
     if n == 0 or not subjects:
         return None
     return dataclasses.replace(plan, subjects=subjects, mass_scales=(NOMINAL,), nominal_only=frozenset(),
-                               seeds=tuple(range(1, n + 1)), reset="training", record_qpos=False, perturbed_starts=0)
+                               seeds=tuple(range(1, n + 1)), reset="training", record_qpos=False, perturbed_starts=0,
+                               retimed=())
+
+
+def speeds_plan(plan: EvalPlan) -> EvalPlan | None:
+    """The retimed walkers of ``plan`` (its ``retimed``: ``gait-mjx eval --speed-scales``) at the nominal mass only
+    (no mass robustness is claimed at other speeds), from the main rollouts' start (its reset, seeds, cycles and
+    steps) under its controllers, in rollouts of their own: none of the other numbers then depends on them (the
+    length of a rollout is that of its slowest subject). No video, so no qpos. None without retimed walkers."""
+    if not plan.retimed:
+        return None
+    return dataclasses.replace(plan, subjects=plan.retimed, mass_scales=(NOMINAL,), nominal_only=frozenset(),
+                               record_qpos=False, perturbed_starts=0, retimed=())
 
 
 def sweep_plan(subjects: Sequence, controllers: Sequence[str] = ("policy", "pd"), mass_scales: Sequence[float] = (NOMINAL,),
