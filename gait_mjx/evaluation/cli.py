@@ -43,6 +43,11 @@ def register(subparsers) -> None:
                    help="after the main rollouts, roll the training subjects out again at every mass scale under every "
                    "controller from N perturbed starts (the env config's own reset: random phase, reset noise; seeds "
                    "1..N) and report the spread over them (0 = off; default 3)")
+    p.add_argument("--speed-scales", nargs="+", type=float, metavar="K", default=None,
+                   help="also evaluate every subject (trained and held-out) with its reference retimed to K x its own "
+                   "speed, as a treadmill gait trainer plays it slower (gait-mjx data retime; K = 1 skipped): a group of "
+                   "their own at the nominal mass, in the report's section 'At other treadmill speeds', counted in "
+                   "no other (e.g. --speed-scales 0.8 0.65)")
     p.set_defaults(func=_eval)
 
     s = subparsers.add_parser(
@@ -88,11 +93,13 @@ def check_numbers(args) -> None:
         raise ArgumentError(f"--videos {args.videos}: must be >= 0")
     if getattr(args, "perturbed_starts", 0) < 0:
         raise ArgumentError(f"--perturbed-starts {args.perturbed_starts}: the number of perturbed starts must be >= 0 (0 = off)")
+    from gait_mjx.evaluation.speeds import speed_scales_error
     from gait_mjx.evaluation.sweep import chatter_rule_error
 
-    problem = chatter_rule_error(getattr(args, "chatter_bound", None), getattr(args, "chatter_margin", None))
-    if problem:
-        raise ArgumentError(problem)
+    for problem in (chatter_rule_error(getattr(args, "chatter_bound", None), getattr(args, "chatter_margin", None)),
+                    speed_scales_error(getattr(args, "speed_scales", None))):
+        if problem:
+            raise ArgumentError(problem)
     for flag in ("kp_scales", "kd_scales"):
         for v in getattr(args, flag, None) or ():
             if not (math.isfinite(v) and v >= 0):
@@ -122,6 +129,7 @@ def _cycles(args):
 def _eval(args) -> int:
     from gait_mjx.evaluation.evaluate import eval_plan, evaluate, load_run, select_subjects
     from gait_mjx.evaluation.rollouts import check_mass_scales
+    from gait_mjx.evaluation.speeds import retimed_walkers
 
     check_numbers(args)
     if args.mass_scales is not None:
@@ -131,12 +139,16 @@ def _eval(args) -> int:
     # RUN_DIR/eval is the tool's own folder (replaced by every eval); a folder the user names is kept
     check_out_dir(out, overwrite=args.overwrite or not args.out)
     policy = load_run(args.run_dir)
+    if args.speed_scales is not None and getattr(policy, "per_subject", False):
+        raise ArgumentError(f"--speed-scales: {args.run_dir} trained one actor per subject (--per-subject), keyed by the "
+                            "subject's id; evaluating a per-subject run at other speeds is not supported")
     heldout = None if args.no_heldout else args.heldout
     subjects, trained, src = select_subjects(policy, args.reference, args.subjects, heldout)
+    retimed = () if args.speed_scales is None else retimed_walkers(subjects, args.speed_scales, trained)
     if out.is_dir() and any((out / f).exists() for f in REPORT_FILES):
         print(f"eval: replacing the report in {out}")
     plan = eval_plan(subjects, trained, mass_scales=args.mass_scales, cycles=cycles, n_steps=args.steps,
-                     perturbed_starts=args.perturbed_starts)
+                     perturbed_starts=args.perturbed_starts, retimed=retimed)
     results = evaluate(policy, plan, trained, out_dir=out, figures=not args.no_figures, video=args.videos,
                        run_dir=args.run_dir, reference_source=src)
     _print_summary(results)
@@ -148,7 +160,8 @@ def _print_summary(results) -> None:
 
     print("RMSE over the kept stable cycles (mean ± sd over cycles); 'record' = over the whole usable record")
     print("subject    controller  cycles  hip RMSE (rad)     knee RMSE (rad)    record hip/knee   walked  fell  reduction hip/knee")
-    for sid, e in results["subjects"].items():
+    walkers = {**results["subjects"], **(results.get("retimed") or {}).get("subjects", {})}  # other speeds last
+    for sid, e in walkers.items():
         for ctrl in ("policy", "pd"):
             m = e[ctrl]
             r = m.get("rmse_rad") or {}

@@ -15,7 +15,8 @@ plus ``rmse_deg``, ``max_error_rad``, ``time_to_below_threshold_s``, ``effort_nm
 subjects), ``robustness`` (RMSE change in % per link-mass scale), ``method`` (the article's numbers).
 
 The sections over perturbed starts (``robustness_perturbed``, ``smoothness_perturbed``) are formatted in
-``report_starts``, the table cells in ``report_format``; ``markdown`` puts every section in its place.
+``report_starts``, the walkers at other treadmill speeds (``retimed``, ``gait-mjx eval --speed-scales``) in
+``report_speeds``, the table cells in ``report_format``; ``markdown`` puts every section in its place.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any, Mapping
 
 from gait_mjx.evaluation.metrics import METHOD, TRACKED, torque_rate_all
 from gait_mjx.evaluation.report_format import fmt_mean_sd, fmt_num, fmt_pct
+from gait_mjx.evaluation.report_speeds import speeds_section
 from gait_mjx.evaluation.report_starts import perturbed_section, smoothness_row, smoothness_section
 from gait_mjx.io_atomic import json_safe, write_text
 
@@ -72,6 +74,7 @@ def markdown(results: Mapping[str, Any], out_dir: pathlib.Path) -> str:
         L.extend(perturbed_section(rp))
     if sm.get("subjects"):
         L.extend(smoothness_section(sm))
+    L.extend(speeds_section(results.get("retimed") or {}))
     L.extend(figures_section(results.get("figures") or {}, out_dir))
     L.extend(video_section(results.get("video") or {}, out_dir))
     L.extend(protocol_section(P))
