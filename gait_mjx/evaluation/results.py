@@ -160,9 +160,10 @@ def subject_notes(s, entry: dict[str, Any], cycles: M.CycleConfig) -> tuple[list
     return notes, no_cycles
 
 
-def no_cycles_note(no_cycles: Sequence[str]) -> str:
-    """The one note naming every walker that fell before a stable cycle (``subject_notes``' second list)."""
-    return "fell before a stable cycle (no tracking numbers; see the whole-record table): " + ", ".join(no_cycles)
+def no_cycles_note(no_cycles: Sequence[str], see: str = "the whole-record table") -> str:
+    """The one note naming every walker that fell before a stable cycle (``subject_notes``' second list), pointing
+    the reader at ``see``."""
+    return f"fell before a stable cycle (no tracking numbers; see {see}): " + ", ".join(no_cycles)
 
 
 def _method_doc() -> dict[str, Any]:

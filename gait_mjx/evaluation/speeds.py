@@ -64,8 +64,8 @@ def retimed_walkers(subjects: Sequence, speed_scales: Sequence[float], trained_i
     scales = check_speed_scales(speed_scales)
     done = [s.subject_id for s in subjects if RETIMED_SEPARATOR in s.subject_id]
     if done:
-        trained = [i for i in done if i in set(trained_ids)]
-        where = ("the run trained on gaits at other speeds already; evaluate it without " + FLAG) if trained else \
+        where = ("the run trained on gaits at other speeds already; evaluate it without " + FLAG) \
+            if set(done) & set(trained_ids) else \
             ("the held-out or --reference subjects hold gaits at other speeds already; drop them (--no-heldout, or "
              "a file of subjects at their own speed)")
         shown = ", ".join(done[:4]) + (f" and {len(done) - 4} more" if len(done) > 4 else "")
@@ -142,7 +142,7 @@ def speeds_results(records: dict[tuple[str, float, str], Record], walkers: Seque
         group["notes"].extend(notes)
         no_cycles.extend(fell)
     if no_cycles:
-        group["notes"].append(no_cycles_note(no_cycles))
+        group["notes"].append(no_cycles_note(no_cycles, see="the fell column"))
     entries = list(group["subjects"].values())
     group["speed_scales"] = list(dict.fromkeys(e["speed_scale"] for e in entries))
     for k in group["speed_scales"]:

@@ -288,7 +288,7 @@ def test_speeds_results_counts_per_scale_and_group():
     assert by["0.8"]["all"] == {"walkers": 2, "policy_below_pd_both": 1, "policy_below_pd_both_of": 2, "policy_smoother": 2, "policy_smoother_of": 2}
     assert by["0.65"]["trained"] == {"walkers": 1, "policy_below_pd_both": 1, "policy_below_pd_both_of": 1, "policy_smoother": 0, "policy_smoother_of": 1}
     assert by["0.65"]["heldout"] == {"walkers": 1, "policy_below_pd_both": 0, "policy_below_pd_both_of": 0, "policy_smoother": 0, "policy_smoother_of": 0}
-    assert any(n.startswith("fell before a stable cycle") and "h@0.65x policy (3.00 s)" in n for n in g["notes"])
+    assert "fell before a stable cycle (no tracking numbers; see the fell column): h@0.65x policy (3.00 s)" in g["notes"]
     json.dumps(g, allow_nan=False)
     # its summary line names the walker without numbers
     assert speeds_summary("0.65", by["0.65"]) == (
