@@ -72,14 +72,15 @@ def speeds_section(group: Mapping[str, Any]) -> list[str]:
     scales_text = " and ".join(filter(None, (", ".join(scales[:-1]), scales[-1] if scales else "")))
     L = ["## At other treadmill speeds (the subjects above, retimed; nominal mass)", ""]
     L.append(
-        f"The subjects evaluated above - {who} - played at {scales_text} their own speed, as a treadmill gait trainer plays a recorded pattern at the belt speed a therapist "
-        "sets: **not new people**, each walker is a subject's own reference retimed as `gait-mjx data retime` does (the "
-        "joint and height patterns over the gait phase kept, the stride time divided by K, the speed multiplied by it; "
-        "a time scaling of the measured gait, not a measured slow gait). At the nominal link mass only (no robustness "
-        f"to link mass is claimed at these speeds), from the main rollouts' start, {fmt_num(group.get('duration_s'), 1)} s "
-        "each, in rollouts of their own" + (" (PD + ff's feedforward learnt for the retimed stride)" if with_ff else "")
-        + ". They count in none of the sections above: not in the method's table (the training subjects' means), the "
-        "generalisation's held-out group or the perturbed starts.")
+        f"The subjects evaluated above - {who} - played at {scales_text} their own speed, as a treadmill gait "
+        "trainer plays a recorded pattern at the belt speed a therapist sets: **not new people**, each walker is a "
+        "subject's own reference retimed as `gait-mjx data retime` does (the joint and height patterns over the gait "
+        "phase kept, the stride time divided by K, the speed multiplied by it; a time scaling of the measured gait, "
+        "not a measured slow gait). At the nominal link mass only (no robustness to link mass is claimed at these "
+        f"speeds), from the main rollouts' start, {fmt_num(group.get('duration_s'), 1)} s each, in rollouts of their "
+        "own" + (" (PD + ff's feedforward learnt for the retimed stride)" if with_ff else "") + ". They count in none "
+        "of the sections above: not in the method's table (the training subjects' means), the generalisation's "
+        "held-out group or the perturbed starts.")
     L.append("")
     L.append("| source subject | K | belt speed (m/s) | stride time (s) | policy hip / knee RMSE (rad) | plain PD hip / knee RMSE (rad) | "
              "reduction vs PD hip / knee | torque-rate RMS (N·m/s) policy / PD" + (" / PD + ff" if with_ff else "")
