@@ -135,14 +135,22 @@ def rehab_env_config() -> WalkerEnvConfig:
       40 / 20, the best of a coarser grid judged at the tables' 100 Hz rate, which hid the buzz. The Table 2 baseline
       is plain PD at these gains, the best a delayed robot could run, not a weakened one.
     * A feedforward torque of the gait phase per subject, learnt by iterative learning control on the
-      MuJoCo C twin (gait_mjx.envs.feedforward): 8 harmonics, ILC gain 0.25, 16 iterations of 10 s each
+      MuJoCo C twin (gait_mjx.envs.feedforward): 24 harmonics, ILC gain 0.25, 16 iterations of 10 s each
       scored after 3 s, each iteration fitting the law's torque on the joints' present (undelayed) state at
       every physics step (``control.feedforward_signal=undelayed``) with a 20 ms learning lead
       (``control.feedforward_lead_s``). On the applied torque, as before, the ILC drove the *sensed* error to
       zero and left the delay times the joint rate (PD + ff 0.0064 / 0.0066 rad, 27 % / 18 % below that PD);
       with this signal and lead 0.0036 / 0.0026 on the C twin, at a torque rate below PD's for four subjects
       (experiments/feedforward_choice.py --tag delay1_k4 / delay1_k4_lead, docs/envs.md "What the ILC learns
-      from"). No lead left 2014004's hip at PD's; 4 harmonics stayed at 0.006 / 0.004; 12 were rougher.
+      from"). No lead left 2014004's hip at PD's; 4 harmonics stayed at 0.006 / 0.004. 24 harmonics since
+      2026-12-24 (8 before): the heel strike's loading is a ~20 ms event, which 8 harmonics of a 1-1.5 s stride
+      (5-8 Hz) smear, so the PD's delayed loop caught it and rang; with more the feedforward carries it. Held ILC on
+      the C twin, the five at x1: torque rate falls 8 -> 12 -> 16 harmonics (2014015 872 -> 827 -> 710 against
+      plain PD's 870) and is flat at 24; played at 0.65 x their speed (longer strides, so each harmonic is slower)
+      it falls on to 24 (smoother than plain PD for 4, 4, 5 of 5 at 12, 16, 24). 8 seeds of the gpu config on the
+      five at 1 x and 0.65 x: smoother than plain PD in every member for 5 of the 10 walkers at 8, 8 at 16, 9 at
+      24; tracking 0.0017 / 0.0014 -> 0.0014 / 0.0012 rad; worst hip at +-5 % mass 6.9-7.5 -> 5.2-6.8 % (docs/envs.md
+      "How many harmonics the feedforward needs"; training subjects only).
       The residual (5 N*m per unit action) learns the rest; ``gait-mjx eval`` reports PD + feedforward beside
       plain PD.
     * The feedforward adapts while walking (``control.feedforward_adapt_per_cycle=0.25``: a quarter of the way
@@ -188,7 +196,7 @@ def rehab_env_config() -> WalkerEnvConfig:
         lifter=dataclasses.replace(env.lifter, stiffness_nm_per_rad_per_kg=4.0, rest_angle_rad=0.4),
         control=dataclasses.replace(env.control, kp_hip=6300.0, kd_hip=27.5, kp_knee=4200.0, kd_knee=13.75,
                                     sensing_delay_steps=1, feedforward_signal="undelayed", feedforward_lead_s=0.02,
-                                    residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=8,
+                                    residual_scale_nm=5.0, feedforward_iterations=16, feedforward_harmonics=24,
                                     feedforward_gain=0.25, feedforward_window_s=10.0, feedforward_transient_s=3.0,
                                     feedforward_check_s=20.0, feedforward_adapt_per_cycle=0.25,
                                     feedforward_adapt_after_s=3.0, hip_torque_limit_nm=120.0),
