@@ -12,7 +12,7 @@ the gait phase of the step. Per controller: the physics-rate torque-rate RMS, th
 physics step, differenced at the control rate), and per phase bin the RMS of the rate there, each bin's share of the
 mean square, the same per joint, and PD + ff's excess over plain PD in each bin (N*m/s RMS within the bin, and in share of the whole
 excess). Per controller also the tables' rate by frequency band (0-5, 5-10, 10-20, 20-40, 40-50 Hz of the
-control-rate samples: the gait's own torque is in the first two, the feedforward's 8 harmonics are below ~8 Hz) and
+control-rate samples: the gait's own torque is in the first two, the feedforward's 8 harmonics of stop 41 are below ~8 Hz, its 24 since stop 42 below ~24 Hz) and
 split into the part that recurs at the same phase every stride (a Fourier series in the gait phase up to
 ``--locked-max-hz``) and the part that does not (``tables_rate_split``). ``--reference FILE``: the subjects of
 another reference file (the held-out subjects of ``assets/references/heldout.json``, say). A diagnostic for
