@@ -6,7 +6,8 @@ per agent step of all walkers (1 per 16 transitions; experiments/bench_train.py 
 collection per agent step, so K=2 splits the step about evenly;
 experiments/results/bench_train_cpu_cpu.json), the method's networks; larger learning rates
 (3e-4 / 1e-3) and tau 5e-3 than the paper's so that learning shows within the budget. A budget of 1e6 env
-steps (~9 minutes of loop after ~2.5 of setup on 2 free cores, 2026-12-21) and a 12-minute wall cap on the whole
+steps (~10 minutes of loop after ~2.7 of setup on 2 free cores with the feedforward's 24 harmonics, 2026-12-24;
+~6.3 after ~2.4 at 8) and a 12-minute wall cap on the whole
 loop, compilation included, as a guard on a loaded machine (a capped run leaves a checkpoint; `make train`
 continues it). TD3's critic (two Q heads, target smoothing 0.2 clipped at 0.5, actor every 2nd update) and
 exploration sigma 0.1: with the plain DDPG critic the actor saturated and the residual made the knee worse
