@@ -167,13 +167,15 @@ def main(argv=None) -> int:
     if not (args.seconds > args.transient_s >= 0):
         raise SystemExit("--seconds must be > --transient-s >= 0")
 
+    from gait_mjx.config import apply_overrides
     from gait_mjx.data.reference import default_reference_path, load_references
     from gait_mjx.io_atomic import json_safe, write_text
     from gait_mjx.training.config import rehab_env_config
 
     reference = args.reference or str(default_reference_path())
     sids = [s.subject_id for s in load_references(reference, args.subjects)]
-    iterations = args.iterations if args.iterations is not None else rehab_env_config().control.feedforward_iterations
+    iterations = (args.iterations if args.iterations is not None
+                  else apply_overrides(rehab_env_config(), args.set).control.feedforward_iterations)
     t0 = time.time()
     jobs = [(reference, s, windows, iterations, args.seconds, args.transient_s, args.set) for s in sids]
     with mp.get_context("spawn").Pool(max(1, min(args.workers, len(jobs)))) as pool:
