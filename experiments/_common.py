@@ -81,6 +81,39 @@ def c_twin_record(env, combination: int, start, ff, seconds: float, sample=None)
             "last_phase": np.asarray(last_phase), "stride_time_s": w.stride_time_s}
 
 
+SPHERES = ("heel_r", "toe_r", "heel_l", "toe_l")  # the walker's contact geoms (gait_mjx.envs.walker_model)
+
+
+def sphere_geoms(model):
+    """The geom ids [4] of ``SPHERES`` in a walker's MuJoCo model (a one-line exit if it has none of those names)."""
+    import mujoco
+    import numpy as np
+
+    geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in SPHERES])
+    if np.any(geoms < 0):
+        raise SystemExit(f"the walker model has no geoms named {SPHERES}")
+    return geoms
+
+
+def sphere_contacts(model, data, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(touching [P] bool, normal force [P] N, penetration [P] m) of the geoms ``geoms`` [P] in the present contacts of
+    ``data``; the penetration is the deepest of a geom's contacts (0 where it does not touch): how far the soft contact
+    lets the sphere into the floor, the sole's compression."""
+    import mujoco
+    import numpy as np
+
+    on, fz, depth, frame = np.zeros(len(geoms), bool), np.zeros(len(geoms)), np.zeros(len(geoms)), np.zeros(6)
+    for c in range(data.ncon):
+        con = data.contact[c]
+        for p, g in enumerate(geoms):
+            if g in (con.geom1, con.geom2):
+                mujoco.mj_contactForce(model, data, c, frame)
+                on[p] = True
+                fz[p] += frame[0]
+                depth[p] = max(depth[p], -float(con.dist))
+    return on, fz, depth
+
+
 def nominal_starts(env):
     """Per subject of ``env``: (the subject, its nominal combination, the ILC's start there, its kept feedforward
     [n_act, 2H+1] N*m, zeros for a subject kept at plain PD), the starts reset in one call."""

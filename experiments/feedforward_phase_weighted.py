@@ -20,7 +20,7 @@ check: the same for every variant, so they compare like with like):
 * per ``--windows BEFORE,AFTER,DEPTH``: the same ILC with the learning signal (the torque less the feedforward at
   its learning phase, i.e. the PD's part) multiplied by w(phase) = 1 - DEPTH * a raised-cosine bump from BEFORE
   (stride fraction) before to AFTER after each foot's touchdown, the touchdowns measured on the plain-PD rollout
-  (the mean phase of each foot's first contact after >= 0.2 s in the air). At its fixed point the weighted PD
+  (the circular mean phase of each foot's first contact after >= 0.2 s in the air). At its fixed point the weighted PD
   torque has no component in the feedforward's harmonics; in the window the PD is left alone.
 
 With ``--set control.feedforward_harmonics=H`` (any ``control.feedforward_*`` key) it compares the ILC at another
@@ -46,32 +46,25 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from experiments._common import c_twin_record, score_pd_ff  # noqa: E402
+from experiments._common import c_twin_record, score_pd_ff, sphere_contacts, sphere_geoms  # noqa: E402
 
 AIRBORNE_S = 0.2  # a touchdown: the first contact after at least this long without one
 CONTACT_N = 1.0  # a foot is in contact above this normal force (N)
 
 
-def contact_force_by_foot(walker) -> dict[str, float]:
-    """The normal contact force on each foot ("r", "l"; N) of a C-twin walker now."""
-    import mujoco
-
-    m, d = walker.model, walker.data
-    out = {"r": 0.0, "l": 0.0}
-    for i in range(d.ncon):
-        c = d.contact[i]
-        for g in (c.geom1, c.geom2):
-            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
-            for side in out:
-                if name.endswith("_" + side):
-                    f = np.zeros(6)
-                    mujoco.mj_contactForce(m, d, i, f)
-                    out[side] += abs(f[0])
-    return out
+def force_by_foot(walker, geoms) -> dict[str, float]:
+    """The normal contact force on each foot ("r", "l"; N) of a C-twin walker now: its heel and toe spheres'
+    (``_common.sphere_contacts`` on ``geoms``, ``_common.sphere_geoms``: heel_r, toe_r, heel_l, toe_l)."""
+    _, fz, _ = sphere_contacts(walker.model, walker.data, geoms)
+    return {"r": float(fz[0] + fz[1]), "l": float(fz[2] + fz[3])}
 
 
 def touchdown_phases(force: np.ndarray, phase: np.ndarray, dt: float, skip: int) -> tuple[float, np.ndarray]:
-    """(circular mean phase, all phases) of the touchdowns in a foot's force record ``force`` [N] after ``skip``."""
+    """(circular mean phase, all phases) of the touchdowns in a foot's force record ``force`` [N] after ``skip``: the
+    first contact (force > ``CONTACT_N``) after at least ``AIRBORNE_S`` without one: where the loading starts. Not the
+    evaluation's debounced strikes (``metrics.find_strikes``): for the ten walkers of ``feedforward_harmonics/`` they
+    agree but for 2014019 at 0.65 x's right foot, where the debouncing puts the strike ~65 ms later (phase 0.097
+    against 0.057)."""
     on = np.flatnonzero((force[1:] > CONTACT_N) & (force[:-1] <= CONTACT_N)) + 1
     air = int(round(AIRBORNE_S / dt))
     on = [i for i in on if i > skip and np.all(force[max(0, i - air):i] <= CONTACT_N)]
@@ -129,7 +122,8 @@ def subject_rows(job) -> tuple[str, dict]:
     env = WalkerEnv(cfg, load_references(reference, [sid]), mass_scales=(1.0,))
     comb = env.nominal_combination(0)
     start = env.feedforward_start_states([comb])[0]
-    rec = c_twin_record(env, comb, start, None, 10.0, contact_force_by_foot)
+    geoms = sphere_geoms(env.mj_models[comb])
+    rec = c_twin_record(env, comb, start, None, 10.0, lambda w: force_by_foot(w, geoms))
     skip = int(round(transient_s / env.physics_dt))
     tds = {side: touchdown_phases(np.array([s[side] for s in rec["samples"]]), rec["phase"], env.physics_dt, skip)[0] for side in ("r", "l")}
     row = {"touchdown_phase": tds, "pd": score_pd_ff(env, comb, start, None, seconds, transient_s)}

@@ -42,9 +42,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from experiments._common import c_twin_record, nominal_starts  # noqa: E402
-
-SPHERES = ("heel_r", "toe_r", "heel_l", "toe_l")  # the walker's contact geoms (gait_mjx.envs.walker_model)
+from experiments._common import SPHERES, c_twin_record, nominal_starts, sphere_contacts, sphere_geoms  # noqa: E402, F401  (sphere_contacts: this script's API too)
 
 
 def switches_per_stride(on: np.ndarray, dt: float, stride_time_s: float) -> np.ndarray:
@@ -69,33 +67,10 @@ def near_switches(on: np.ndarray, window_steps: int) -> np.ndarray:
     return np.convolve(at.astype(float), kernel, mode="same") > 0
 
 
-def sphere_contacts(model, data, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(touching [P] bool, normal force [P] N, penetration [P] m) of the geoms ``geoms`` [P] in the present contacts of
-    ``data``; the penetration is the deepest of a geom's contacts (0 where it does not touch): how far the soft contact
-    lets the sphere into the floor, the sole's compression."""
-    import mujoco
-
-    on, fz, depth, frame = np.zeros(len(geoms), bool), np.zeros(len(geoms)), np.zeros(len(geoms)), np.zeros(6)
-    for c in range(data.ncon):
-        con = data.contact[c]
-        for p, g in enumerate(geoms):
-            if g in (con.geom1, con.geom2):
-                mujoco.mj_contactForce(model, data, c, frame)
-                on[p] = True
-                fz[p] += frame[0]
-                depth[p] = max(depth[p], -float(con.dist))
-    return on, fz, depth
-
-
 def rollout(env, combination: int, start, ff, seconds: float, transient_s: float) -> dict:
     """One C-twin rollout of the env's law with feedforward ``ff`` (None: plain PD), zero residual: per physics step
     after ``transient_s`` the phase, the applied torques, and each sphere's contact and normal force."""
-    import mujoco
-
-    model = env.mj_models[combination]
-    geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in SPHERES])
-    if np.any(geoms < 0):
-        raise SystemExit(f"the walker model has no geoms named {SPHERES}")
+    geoms = sphere_geoms(env.mj_models[combination])
     r = c_twin_record(env, combination, start, ff, seconds, sample=lambda w: sphere_contacts(w.model, w.data, geoms))
     skip, skip_c = int(round(transient_s / env.physics_dt)), int(round(transient_s / env.dt))
     lastc = r["last"][skip_c:]
